@@ -1,0 +1,117 @@
+"""Node declarations: every YAML node type declares its name, kind, typed parameters and ports.
+
+Like BehaviorTree.CPP's ports, a declaration lets a tree be checked before it runs: the loader
+checks parameters against the schema, and ``screwdrive nodes`` prints the same declarations, so
+the list of nodes cannot drift from the code.
+
+``@register`` only *annotates* a class (no module-level registry is mutated); the executive
+collects annotated classes from the modules it knows into a ``Registry`` instance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, Literal
+
+NodeKind = Literal["leaf", "decorator", "composite"]
+
+
+class NodeParams:
+    """Base of parameter schemas; subclasses become frozen dataclasses automatically.
+
+    Declare fields with type hints and defaults; don't add ``@dataclass`` yourself. A
+    ``__post_init__`` may raise ValueError for range checks: the loader reports its message at the
+    node's line.
+    """
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "__dataclass_fields__" not in cls.__dict__:
+            dataclasses.dataclass(frozen=True)(cls)
+
+
+class NoParams(NodeParams):
+    """A node without parameters."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """The declaration of one YAML node type.
+
+    ``build`` is called as ``build(name, params, ctx)`` for a leaf, ``build(name, child, params,
+    ctx)`` for a decorator and ``build(name, children, params, ctx)`` for a composite.
+    ``reads``/``writes`` are the blackboard keys (ports) the node uses.
+    """
+
+    name: str
+    kind: NodeKind
+    params: type
+    build: Callable[..., Any]
+    doc: str
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+    category: str = ""
+
+
+def first_line(doc: str | None) -> str:
+    return (inspect.cleandoc(doc).splitlines() or [""])[0] if doc else ""
+
+
+def register(name: str, *, kind: NodeKind = "leaf", reads: Iterable[str] = (), writes: Iterable[str] = (),
+             category: str = "") -> Callable[[type], type]:
+    """Declare a behaviour class as YAML node ``name``; its nested ``Params`` class is the schema."""
+
+    def annotate(cls: type) -> type:
+        params = getattr(cls, "Params", NoParams)
+        if not dataclasses.is_dataclass(params):
+            raise TypeError(f"{cls.__name__}.Params must be a NodeParams subclass")
+        if kind == "leaf":
+            def build(node_name, p, ctx, _cls=cls):
+                return _cls(name=node_name, params=p, ctx=ctx)
+        elif kind == "decorator":
+            def build(node_name, child, p, ctx, _cls=cls):
+                return _cls(name=node_name, child=child, params=p, ctx=ctx)
+        else:
+            def build(node_name, children, p, ctx, _cls=cls):
+                return _cls(name=node_name, children=children, params=p, ctx=ctx)
+        cls.NODE_SPEC = NodeSpec(name, kind, params, build, first_line(cls.__doc__), tuple(reads),
+                                 tuple(writes), category or cls.__module__.rsplit(".", 1)[-1])
+        return cls
+
+    return annotate
+
+
+class Registry:
+    """The node types a loader accepts, by YAML name."""
+
+    def __init__(self, specs: Iterable[NodeSpec] = ()) -> None:
+        self._specs: dict[str, NodeSpec] = {}
+        for spec in specs:
+            self.add(spec)
+
+    def add(self, spec: NodeSpec) -> None:
+        if spec.name in self._specs:
+            raise ValueError(f"node type {spec.name!r} is declared twice")
+        self._specs[spec.name] = spec
+
+    def add_module(self, module: ModuleType) -> None:
+        """Add every class in ``module`` that ``@register`` annotated (in definition order)."""
+        for obj in vars(module).values():
+            if inspect.isclass(obj) and "NODE_SPEC" in obj.__dict__ and obj.__module__ == module.__name__:
+                self.add(obj.NODE_SPEC)
+
+    def get(self, name: str) -> NodeSpec | None:
+        return self._specs.get(name)
+
+    def names(self) -> list[str]:
+        return list(self._specs)
+
+    def specs(self) -> list[NodeSpec]:
+        return list(self._specs.values())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._specs

@@ -1,0 +1,1 @@
+"""The executive: tree loader, registry glue, runner, journal, tracer, reports and the CLI."""

@@ -1,0 +1,201 @@
+"""The part model: a product variant's CAD a priori data, read from ``trees/parts/*.yaml``.
+
+Part frame: origin at the centre of the top face (the highest face, whose edge the station
+cameras see), x along the length, y along the width, z up out of the face. Lengths in the file
+and in these dataclasses are millimetres (as CAD gives them); ``holes_m()`` gives metres for
+pose maths. The clearance table is ISO 273 (fine / medium / coarse), and
+``Hole.max_misalignment_mm`` is the paper's eq. 25 with the chamfer counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from perception import yamlspec
+from perception.yamlspec import Mark, Problem, SpecError
+
+Fit = Literal["fine", "medium", "coarse"]
+
+#: ISO 273 clearance hole diameters in mm: screw -> (fine, medium, coarse).
+ISO_273_CLEARANCE_MM: dict[str, tuple[float, float, float]] = {
+    "M1.6": (1.7, 1.8, 2.0),
+    "M2": (2.2, 2.4, 2.6),
+    "M2.5": (2.7, 2.9, 3.1),
+    "M3": (3.2, 3.4, 3.6),
+    "M4": (4.3, 4.5, 4.8),
+    "M5": (5.3, 5.5, 5.8),
+    "M6": (6.4, 6.6, 7.0),
+    "M8": (8.4, 9.0, 10.0),
+    "M10": (10.5, 11.0, 12.0),
+    "M12": (13.0, 13.5, 14.5),
+    "M14": (15.0, 15.5, 16.5),
+    "M16": (17.0, 17.5, 18.5),
+    "M18": (19.0, 20.0, 21.0),
+    "M20": (21.0, 22.0, 24.0),
+}
+FITS: tuple[str, ...] = ("fine", "medium", "coarse")
+
+
+def nominal_diameter_mm(screw: str) -> float:
+    """Nominal diameter of a metric screw size: 'M4' -> 4.0."""
+    if screw not in ISO_273_CLEARANCE_MM:
+        raise ValueError(f"unknown screw size {screw!r}; expected one of {', '.join(ISO_273_CLEARANCE_MM)}")
+    return float(screw[1:])
+
+
+def clearance_diameter_mm(screw: str, fit: str) -> float:
+    """ISO 273 clearance hole diameter for a screw size and fit class."""
+    if fit not in FITS:
+        raise ValueError(f"unknown fit class {fit!r}; expected one of {', '.join(FITS)}")
+    nominal_diameter_mm(screw)
+    return ISO_273_CLEARANCE_MM[screw][FITS.index(fit)]
+
+
+def max_misalignment_mm(hole_diameter_mm: float, screw_diameter_mm: float, chamfer_mm: float = 0.0) -> float:
+    """Paper eq. 25, Delta_max = (D_h - D_s) / 2, where D_h is the chamfer's outer diameter if larger."""
+    return (max(hole_diameter_mm, chamfer_mm) - screw_diameter_mm) / 2.0
+
+
+@dataclass(frozen=True)
+class Hole:
+    """One screw hole of the CAD pattern, in the part frame (mm)."""
+
+    id: str
+    x_mm: float
+    y_mm: float
+    screw: str
+    fit: Fit = "medium"
+    z_mm: float = 0.0
+    diameter_mm: float | None = None  # None: the ISO 273 clearance for (screw, fit)
+    chamfer_mm: float = 0.0  # outer diameter of the entry chamfer; 0 for none
+    depth_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        nominal_diameter_mm(self.screw)
+        if self.diameter_mm is None:
+            object.__setattr__(self, "diameter_mm", clearance_diameter_mm(self.screw, self.fit))
+        if self.diameter_mm <= nominal_diameter_mm(self.screw):
+            raise ValueError(f"hole {self.id}: diameter {self.diameter_mm} mm leaves no clearance for {self.screw}")
+        if self.chamfer_mm and self.chamfer_mm < self.diameter_mm:
+            raise ValueError(f"hole {self.id}: chamfer {self.chamfer_mm} mm is smaller than the hole")
+
+    @property
+    def screw_diameter_mm(self) -> float:
+        return nominal_diameter_mm(self.screw)
+
+    @property
+    def max_misalignment_mm(self) -> float:
+        return max_misalignment_mm(self.diameter_mm, self.screw_diameter_mm, self.chamfer_mm)
+
+    @property
+    def position_m(self) -> np.ndarray:
+        return np.array([self.x_mm, self.y_mm, self.z_mm]) / 1000.0
+
+
+@dataclass(frozen=True)
+class Body:
+    length_mm: float
+    width_mm: float
+    height_mm: float
+
+
+@dataclass(frozen=True)
+class Recess:
+    """A pocket in the top face whose floor is the screwing surface (assembly object 2)."""
+
+    outline_mm: list[tuple[float, float]]
+    depth_mm: float
+
+
+@dataclass(frozen=True)
+class TopFace:
+    outline_mm: list[tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """Which perception method the variant uses, and its station detector (ONNX, optional)."""
+
+    method: Literal["default", "paper"] = "default"
+    detector: str | None = None  # path to a YOLOv8/11-seg ONNX export, relative to the part file
+
+
+@dataclass(frozen=True)
+class Part:
+    """A product variant's CAD a priori data."""
+
+    name: str
+    label: str
+    top_face: TopFace
+    body: Body
+    holes: list[Hole]
+    recess: Recess | None = None
+    description: str = ""
+    perception: PerceptionSettings = field(default_factory=PerceptionSettings)
+    source: str = ""  # the file it was read from
+
+    def hole(self, hole_id: str) -> Hole:
+        for h in self.holes:
+            if h.id == hole_id:
+                return h
+        raise KeyError(f"part {self.name} has no hole {hole_id!r}")
+
+    @property
+    def hole_ids(self) -> list[str]:
+        return [h.id for h in self.holes]
+
+    def holes_mm(self) -> np.ndarray:
+        """Nx3 hole centres in the part frame, mm."""
+        return np.array([[h.x_mm, h.y_mm, h.z_mm] for h in self.holes], dtype=float).reshape(-1, 3)
+
+    def holes_m(self) -> np.ndarray:
+        return self.holes_mm() / 1000.0
+
+    @property
+    def screw_surface_z_mm(self) -> float:
+        """Height of the screwing surface in the part frame (negative inside a recess)."""
+        return -self.recess.depth_mm if self.recess else 0.0
+
+    def detector_path(self) -> Path | None:
+        if not self.perception.detector:
+            return None
+        p = Path(self.perception.detector)
+        return p if p.is_absolute() else Path(self.source).resolve().parent / p
+
+
+@dataclass(frozen=True)
+class _PartFile:
+    name: str
+    label: str
+    top_face: TopFace
+    body: Body
+    holes: list[Hole]
+    recess: Recess | None = None
+    description: str = ""
+    perception: PerceptionSettings = field(default_factory=PerceptionSettings)
+
+
+def load_part(path: str | Path) -> Part:
+    """Read a part file; every problem is reported as ``path:line:col`` in one SpecError."""
+    data = yamlspec.load(path)
+    p = str(path)
+    if not isinstance(data, dict):
+        raise SpecError([Problem(Mark(p, 1, 1), "a part file must be a mapping (name, label, top_face, body, holes)")])
+    pf = yamlspec.parse(_PartFile, data, "part", data.mark)
+    problems: list[Problem] = []
+    if not pf.holes:
+        problems.append(Problem(data.value_mark("holes"), "part: a part needs at least one hole"))
+    seen: set[str] = set()
+    for i, h in enumerate(pf.holes):
+        if h.id in seen:
+            problems.append(Problem(data["holes"].item_mark(i), f"part: duplicate hole id {h.id!r}"))
+        seen.add(h.id)
+    if len(pf.top_face.outline_mm) < 3:
+        problems.append(Problem(data.value_mark("top_face"), "part: top_face.outline_mm needs at least 3 points"))
+    if problems:
+        raise SpecError(problems)
+    return Part(**{k: getattr(pf, k) for k in _PartFile.__dataclass_fields__}, source=str(Path(path).resolve()))
