@@ -1,0 +1,296 @@
+"""A cell: the devices of one mobile manipulator and workstation, built from a cell file by name.
+
+The cell file (``trees/cells/sim.yaml`` is the default) says which device type drives each role
+(``type: sim`` now; real adapters register more types with :func:`register_device_type` without
+touching behaviours), and carries the nominal geometry and calibration behaviours need to decide
+where to look: the arm camera and screwdriver extrinsics, the workstation in the arm base after a
+nominal dock, the gripper's nominal part seat, the station cameras' calibration (Alg. 1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from devices.adapters import register_real_devices
+from devices.clock import Clock
+from devices.interfaces import Arm, Camera, MobileBase, Screwdriver, Workstation
+from devices.sim.noise import load_noise_profile
+from devices.sim.scenario import Scenario
+from devices.sim.world import CellGeometry, Marker, SimWorld
+from perception import yamlspec
+from perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
+from perception.part import Part, load_part
+from perception.yamlspec import Mark, Problem, SpecError
+
+ROLES = ("base", "arm", "screwdriver", "arm_camera", "workstation")
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """A pose in a cell file: translation in metres, extrinsic x-y-z angles in degrees."""
+
+    xyz: tuple[float, float, float]
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def T(self) -> np.ndarray:
+        return pose_from_euler(*self.xyz, *self.rpy_deg, degrees=True)
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        """So a PoseSpec can be passed where a 4x4 matrix is expected (np.asarray(spec) == spec.T)."""
+        return self.T if dtype is None else self.T.astype(dtype)
+
+
+@dataclass(frozen=True)
+class IntrinsicsSpec:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics(self.fx, self.fy, self.cx, self.cy, self.width, self.height, tuple(self.dist))
+
+
+@dataclass(frozen=True)
+class StationCameraSpec:
+    """One station camera: where it is (nominal, for the twin) and its Alg. 1 calibration."""
+
+    eye: tuple[float, float, float]  # in WS, metres
+    target: tuple[float, float, float]  # a point it looks at, in WS
+    intrinsics: IntrinsicsSpec
+    measures: str  # 'roll' or 'pitch': which WS angle this camera's edge tilt gives
+    delta_cal_deg: float = 0.0  # eq. 10 offset: theta_cal = theta + delta
+    k1: float = 1.0  # mm per px (Alg. 1 line 25)
+    k2: float = 0.0  # mm
+    y_ref_px: float = 0.0
+
+    @property
+    def T_WS_C(self) -> np.ndarray:
+        return look_at(self.eye, self.target)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The nominal (calibrated) values behaviours use; the twin's truth differs by the residuals."""
+
+    T_F_C: PoseSpec  # flange -> arm camera
+    T_F_TCP: PoseSpec  # flange -> screwdriver tip (z along the screwing direction)
+    arm_camera: IntrinsicsSpec
+    stations: dict[str, StationCameraSpec]
+    T_B_WS: PoseSpec  # workstation in the arm base after a nominal dock at `marker`
+    marker: str
+    part_seat: PoseSpec  # the part's bottom-face centre in WS when seated nominally
+    gripper: PoseSpec  # top centre of the gripper jaws in WS
+    camera_standoff_m: float = 0.25  # arm camera to the screwing surface when imaging
+    approach_clearance_m: float = 0.02  # TCP above a hole before the final approach
+
+    def T_WS_P_nominal(self, part: Part) -> np.ndarray:
+        """Nominal part origin (top-face centre) in WS: the seat raised by the part's height."""
+        return compose(self.part_seat.T, make_pose(None, (0.0, 0.0, part.body.height_mm / 1000.0)))
+
+
+@dataclass(frozen=True)
+class GeometrySpec:
+    T_M_B: PoseSpec
+    goals: dict[str, tuple[float, float, float]]  # x, y (m), yaw (deg) in the map
+    markers: dict[str, Marker]
+    home_q: tuple[float, float, float, float, float, float]
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    calibration_seed: int = 0  # twin only: which calibration residual this cell has (see SimWorld)
+
+
+@dataclass(frozen=True)
+class DeviceSpec:
+    type: str
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CellFile:
+    part: str  # part file, relative to the cell file (or trees/parts)
+    devices: dict[str, DeviceSpec]
+    geometry: GeometrySpec
+    calibration: Calibration
+    name: str = ""
+    # The run's clock: auto = virtual when every device is simulated, else wall; wall runs the
+    # twin in real time (rehearsal, watching live); virtual with a real device is refused.
+    clock: Literal["auto", "virtual", "wall"] = "auto"
+    tick_hz: float = 20.0
+    noise_profile: str | None = None  # None: devices/sim/noise_profile.yaml
+
+
+@dataclass
+class Cell:
+    """The devices of one cell and what behaviours need to know about them."""
+
+    name: str
+    base: MobileBase
+    arm: Arm
+    screwdriver: Screwdriver
+    arm_camera: Camera
+    workstation: Workstation
+    calibration: Calibration
+    goals: dict[str, tuple[float, float, float]]
+    markers: dict[str, Marker]
+    clock: Clock
+    part: Part
+    world: SimWorld | None = None
+    tick_hz: float = 20.0
+    geometry: GeometrySpec | None = None
+    source: str = ""
+
+    def close(self) -> None:
+        """Stop every device's background threads and links (real adapters); idempotent."""
+        for device in (self.base, self.arm, self.screwdriver, self.arm_camera, self.workstation):
+            close = getattr(device, "close", None)
+            if callable(close):
+                close()
+
+    def operator_ack(self) -> bool:
+        """Has an operator acknowledged since the latest stop began? The twin reads its scenario's
+        ``operator_ack`` events; a real cell needs an operator-panel adapter (none yet: False)."""
+        if self.world is None:
+            return False
+        return self.world.operator_acked(self.clock.now())
+
+
+@dataclass
+class BuildContext:
+    """What a device factory may use: the cell file, the clock, the world (sim), built devices."""
+
+    cell: CellFile
+    clock: Clock
+    world: SimWorld | None
+    built: dict[str, Any]
+
+
+DeviceFactory = Callable[[DeviceSpec, BuildContext], Any]
+_REGISTRY: dict[tuple[str, str], DeviceFactory] = {}
+
+
+def register_device_type(kind: str, type_name: str, factory: DeviceFactory) -> None:
+    """Make ``type: <type_name>`` available for role ``kind`` (base, arm, screwdriver, ...)."""
+    if kind not in ROLES:
+        raise ValueError(f"unknown device role {kind!r}; expected one of {', '.join(ROLES)}")
+    _REGISTRY[(kind, type_name)] = factory
+
+
+def device_types(kind: str) -> list[str]:
+    return sorted(t for k, t in _REGISTRY if k == kind)
+
+
+def _sim_world(ctx: BuildContext) -> SimWorld:
+    if ctx.world is None:
+        raise RuntimeError("sim devices need a SimWorld")
+    return ctx.world
+
+
+def _register_sim() -> None:
+    from devices.sim import devices as sd
+
+    register_device_type("base", "sim", lambda s, c: sd.SimMobileBase(_sim_world(c)))
+    register_device_type("arm", "sim", lambda s, c: sd.SimArm(_sim_world(c)))
+    register_device_type("screwdriver", "sim",
+                         lambda s, c: sd.SimScrewdriver(_sim_world(c), c.built["arm"], c.built["base"]))
+    register_device_type("arm_camera", "sim",
+                         lambda s, c: sd.SimArmCamera(_sim_world(c), c.built["arm"], c.built["base"]))
+    register_device_type("workstation", "sim", lambda s, c: sd.SimWorkstation(_sim_world(c)))
+
+
+_register_sim()
+register_real_devices()  # their vendor libraries are imported only when a cell uses them
+
+
+def default_cell_path() -> Path:
+    from trees import trees_root
+
+    return trees_root() / "cells" / "sim.yaml"
+
+
+def _resolve(base: Path, rel: str, fallback_dir: Path | None = None) -> Path:
+    p = Path(rel)
+    if p.is_absolute():
+        return p
+    cand = base.parent / p
+    if cand.exists() or fallback_dir is None:
+        return cand
+    return fallback_dir / p
+
+
+def read_cell_file(path: str | Path) -> CellFile:
+    data = yamlspec.load(path)
+    if not isinstance(data, dict):
+        raise SpecError([Problem(Mark(str(path), 1, 1), "a cell file must be a mapping")])
+    cf = yamlspec.parse(CellFile, data, "cell", data.mark)
+    problems = []
+    for role in ROLES:
+        if role not in cf.devices:
+            problems.append(Problem(data.value_mark("devices"), f"cell.devices: missing role {role!r}"))
+    for role, spec in cf.devices.items():
+        if role not in ROLES:
+            problems.append(Problem(data["devices"].key_mark(role), f"cell.devices: unknown role {role!r}"
+                                    + yamlspec.did_you_mean(role, ROLES)))
+        elif (role, spec.type) not in _REGISTRY:
+            problems.append(Problem(data["devices"][role].value_mark("type"),
+                                    f"cell.devices.{role}: unknown type {spec.type!r}; known: "
+                                    f"{', '.join(device_types(role))}" + yamlspec.did_you_mean(spec.type,
+                                                                                           device_types(role))))
+    if cf.calibration.marker not in cf.geometry.markers:
+        problems.append(Problem(data["calibration"].value_mark("marker"),
+                                f"cell.calibration.marker: no marker {cf.calibration.marker!r} in geometry.markers"))
+    if problems:
+        raise SpecError(problems)
+    return cf
+
+
+def cell_geometry(cf: CellFile, part: Part) -> CellGeometry:
+    cal, g = cf.calibration, cf.geometry
+    return CellGeometry(
+        T_M_B=g.T_M_B.T, goals=dict(g.goals), markers=dict(g.markers), T_B_WS=cal.T_B_WS.T, marker=cal.marker,
+        T_WS_P=cal.T_WS_P_nominal(part), T_WS_G=cal.gripper.T,
+        T_WS_C={n: s.T_WS_C for n, s in cal.stations.items()},
+        station_intrinsics={n: s.intrinsics.intrinsics for n, s in cal.stations.items()},
+        arm_intrinsics=cal.arm_camera.intrinsics, T_F_C=cal.T_F_C.T, T_F_TCP=cal.T_F_TCP.T,
+        home_q=tuple(g.home_q), start_pose=tuple(g.start_pose), calibration_seed=g.calibration_seed)
+
+
+def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Scenario | None = None,
+              part: Part | None = None) -> Cell:
+    """Build a cell from its file. Sim devices share one SimWorld drawn from ``seed`` (or the
+    scenario's own seed) with the scenario's overrides and faults."""
+    path = Path(path) if path is not None else default_cell_path()
+    cf = read_cell_file(path)
+    from trees import trees_root
+
+    if part is None:
+        if scenario is not None and scenario.part:
+            src = Path(scenario.source) if scenario.source else path
+            part = load_part(_resolve(src, scenario.part, trees_root() / "parts"))
+        else:
+            part = load_part(_resolve(path, cf.part, trees_root() / "parts"))
+    world = None
+    if any(spec.type == "sim" for spec in cf.devices.values()):
+        prof_path = _resolve(path, cf.noise_profile) if cf.noise_profile else None
+        profile = load_noise_profile(prof_path, scenario.noise if scenario else None)
+        s = scenario.seed if scenario is not None and scenario.seed is not None else seed
+        world = SimWorld.from_seed(s, profile, cell_geometry(cf, part), part, scenario, clock)
+    ctx = BuildContext(cf, clock, world, {})
+    for role in ROLES:
+        spec = cf.devices[role]
+        ctx.built[role] = _REGISTRY[(role, spec.type)](spec, ctx)
+    return Cell(name=cf.name or path.stem, base=ctx.built["base"], arm=ctx.built["arm"],
+                screwdriver=ctx.built["screwdriver"],
+                arm_camera=ctx.built["arm_camera"], workstation=ctx.built["workstation"],
+                calibration=cf.calibration, goals=dict(cf.geometry.goals), markers=dict(cf.geometry.markers),
+                clock=clock, part=part, world=world, tick_hz=cf.tick_hz, geometry=cf.geometry,
+                source=str(path.resolve()))

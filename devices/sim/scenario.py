@@ -1,0 +1,137 @@
+"""Scenario files: what is different about one simulated cycle (overrides and injected faults).
+
+A fault starts at a virtual time (``at: {time: 12.5}``) or when a phase of device activity starts
+(``at: {phase: docking, delay_s: 2, occurrence: 1}``), and ends ``clear_after_s`` later (never, if
+null). Phases are detected from what the sim devices are doing, not from what the tree believes:
+
+- ``navigating``: a base ``navigate`` job is moving the platform;
+- ``docking``: a base ``dock`` job is running;
+- ``arm_moving``: an arm ``move_l`` / ``move_j`` job is moving;
+- ``tightening``: a screwdriver ``start`` job is running;
+- ``capturing``: a camera exposure is in progress.
+
+``occurrence`` counts the starts of that phase (1 = the first time it starts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from perception import yamlspec
+from perception.yamlspec import Mark, Problem, SpecError
+
+Phase = Literal["navigating", "docking", "arm_moving", "tightening", "capturing"]
+FaultKind = Literal["base_safety_stop", "arm_protective_stop", "device_drop", "device_slow", "nok", "glare",
+                    "extra_blob", "operator_ack"]
+DEVICES = ("base", "arm", "screwdriver", "arm_camera", "workstation", "c1", "c2")
+NOK_CODES = ("TORQUE_LOW", "TORQUE_HIGH", "ANGLE_MAX", "ANGLE_MIN", "CROSS_THREAD", "NO_ENGAGE")
+
+
+@dataclass(frozen=True)
+class Trigger:
+    """When a fault starts: at a virtual time, or ``delay_s`` after the n-th start of a phase."""
+
+    time: float | None = None
+    phase: Phase | None = None
+    delay_s: float = 0.0
+    occurrence: int = 1
+
+    def __post_init__(self) -> None:
+        if (self.time is None) == (self.phase is None):
+            raise ValueError("give exactly one of 'time' or 'phase'")
+        if self.occurrence < 1:
+            raise ValueError("occurrence counts from 1")
+        if self.delay_s < 0 or (self.time is not None and self.time < 0):
+            raise ValueError("times must be >= 0")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One injected fault. Which fields matter depends on ``kind`` (checked in __post_init__)."""
+
+    kind: FaultKind
+    at: Trigger = field(default_factory=lambda: Trigger(time=0.0))
+    clear_after_s: float | None = None  # None: lasts for the rest of the run
+    device: str | None = None  # device_drop, device_slow
+    factor: float = 1.0  # device_slow: durations multiplied by this
+    hole: str | None = None  # nok, glare
+    attempts: int = 1  # nok: how many tightenings of that hole fail
+    code: str = "TORQUE_LOW"  # nok
+    x_mm: float | None = None  # extra_blob, part frame on the screwing surface
+    y_mm: float | None = None
+    require_ack: bool = False  # base_safety_stop: stays stopped after clearance until operator_ack
+
+    def __post_init__(self) -> None:
+        k = self.kind
+        if self.clear_after_s is not None and self.clear_after_s < 0:
+            raise ValueError("clear_after_s must be >= 0")
+        if k in ("device_drop", "device_slow"):
+            if self.device not in DEVICES:
+                raise ValueError(f"{k} needs 'device', one of {', '.join(DEVICES)}; got {self.device!r}")
+        elif self.device is not None:
+            raise ValueError(f"'device' is not used by {k}")
+        if k == "device_slow" and self.factor <= 0:
+            raise ValueError("device_slow needs factor > 0")
+        if k in ("nok", "glare") and self.hole is None:
+            raise ValueError(f"{k} needs 'hole'")
+        if k == "nok":
+            if self.code not in NOK_CODES:
+                raise ValueError(f"nok code must be one of {', '.join(NOK_CODES)}; got {self.code!r}")
+            if self.attempts < 1:
+                raise ValueError("nok attempts must be >= 1")
+        if k == "extra_blob" and (self.x_mm is None or self.y_mm is None):
+            raise ValueError("extra_blob needs x_mm and y_mm")
+
+
+@dataclass(frozen=True)
+class PlacementOverride:
+    """Fixed values instead of random draws (degrees, millimetres); null keeps the draw."""
+
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+    yaw_deg: float | None = None
+    height_mm: float | None = None
+    x_mm: float | None = None
+    y_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class DockingOverride:
+    x_mm: float | None = None
+    y_mm: float | None = None
+    yaw_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "nominal"
+    description: str = ""
+    seed: int | None = None  # None: the caller's seed
+    part: str | None = None  # part file (relative to the scenario file or trees/parts), None: the cell's
+    placement: PlacementOverride = field(default_factory=PlacementOverride)
+    docking: DockingOverride = field(default_factory=DockingOverride)
+    screwed_holes: list[str] = field(default_factory=list)  # holes that already hold a screw
+    noise: dict[str, Any] = field(default_factory=dict)  # partial noise-profile override
+    faults: list[Fault] = field(default_factory=list)
+    source: str = ""
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario file; every problem is reported as ``path:line:col``."""
+    data = yamlspec.load(path)
+    if data is None:
+        return Scenario(source=str(path))
+    if not isinstance(data, dict):
+        raise SpecError([Problem(Mark(str(path), 1, 1), "a scenario file must be a mapping")])
+    sc = yamlspec.parse(Scenario, data, "scenario", data.mark)
+    return Scenario(**{k: getattr(sc, k) for k in Scenario.__dataclass_fields__ if k != "source"},
+                    source=str(Path(path).resolve()))
+
+
+def loads_scenario(text: str, path: str = "<scenario>") -> Scenario:
+    data = yamlspec.loads(text, path)
+    if data is None:
+        return Scenario()
+    return yamlspec.parse(Scenario, data, "scenario", data.mark)

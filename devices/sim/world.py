@@ -1,0 +1,344 @@
+"""The truth of one simulated cycle: where everything really is, what happened, what went wrong.
+
+``SimWorld.from_seed`` draws the cycle from one seed (part placement in the gripper, docking error,
+true vs nominal extrinsics, station camera poses) through independent ``numpy`` streams, one per
+purpose, so adding a draw in one device never shifts another's. Faults from a scenario become
+time intervals: time-triggered ones are known at once, phase-triggered ones when the sim devices
+report the phase starting (``mark_phase``). Devices compute their state from these intervals in
+closed form (elapsed motion time = wall time minus halted time), so the result does not depend on
+how often anyone polls.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from devices.clock import Clock, VirtualClock
+from devices.sim.noise import NoiseProfile
+from devices.sim.scenario import Fault, Scenario
+from perception.geometry import CameraIntrinsics, compose, invert, make_pose, pose_from_euler
+from perception.part import Part
+
+STREAMS = ("placement", "docking", "calibration", "arm", "arm_camera", "c1", "c2", "screwdriver")
+INF = math.inf
+
+
+def planar_pose(x: float, y: float, yaw_deg: float) -> np.ndarray:
+    """A platform pose in the map from (x, y, yaw in degrees)."""
+    return make_pose(Rotation.from_euler("z", yaw_deg, degrees=True), (x, y, 0.0))
+
+
+def perturb(T: np.ndarray, rng: np.random.Generator, sigma_t_m: float, sigma_r_deg: float) -> np.ndarray:
+    """T composed with a small random rigid motion (per-axis Gaussian translation and rotation vector)."""
+    dt = rng.normal(0.0, sigma_t_m, 3)
+    dr = rng.normal(0.0, np.radians(sigma_r_deg), 3)
+    return compose(T, make_pose(Rotation.from_rotvec(dr), dt))
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A docking marker: the nominal docked platform pose in the map, (x, y, yaw_deg)."""
+
+    dock_pose: tuple[float, float, float]
+    workstation: str = "ws1"
+
+
+@dataclass
+class CellGeometry:
+    """Where the cell's fixed things are (from the cell file), nominal values only."""
+
+    T_M_B: np.ndarray  # arm base on the platform
+    goals: dict[str, tuple[float, float, float]]  # named map poses (x, y, yaw_deg)
+    markers: dict[str, Marker]
+    T_B_WS: np.ndarray  # workstation in the arm base after a nominal dock at `marker`
+    marker: str  # the marker T_B_WS was taught at
+    T_WS_P: np.ndarray  # nominal part origin (top-face centre) in the workstation
+    T_WS_G: np.ndarray  # gripper jaws' top centre in the workstation
+    T_WS_C: dict[str, np.ndarray]  # station cameras, nominal
+    station_intrinsics: dict[str, CameraIntrinsics]
+    arm_intrinsics: CameraIntrinsics
+    T_F_C: np.ndarray  # nominal flange -> arm camera
+    T_F_TCP: np.ndarray  # nominal flange -> screwdriver tip
+    home_q: tuple[float, ...]
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # The cell's calibration residual is a property of the cell (fixed until it is recalibrated),
+    # not of a cycle: it is drawn from this seed, so it biases every cycle alike (ISO 9283
+    # accuracy) instead of scattering them (repeatability).
+    calibration_seed: int = 0
+
+    @property
+    def T_map_WS(self) -> np.ndarray:
+        x, y, yaw = self.markers[self.marker].dock_pose
+        return compose(planar_pose(x, y, yaw), self.T_M_B, self.T_B_WS)
+
+
+@dataclass(frozen=True)
+class Event:
+    t: float
+    kind: str
+    device: str
+    message: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class WorldStats:
+    """Counters tests and reports read to count safety violations and faults."""
+
+    motion_commands_during_stop: int = 0
+    screws_started_during_stop: int = 0
+    double_screws: int = 0
+    tightenings: int = 0
+    stop_times: list[float] = field(default_factory=list)  # a safety / protective stop began
+    clear_times: list[float] = field(default_factory=list)  # its cause cleared
+    halt_times: list[float] = field(default_factory=list)  # someone called base.stop() / arm.stop()
+
+
+@dataclass(frozen=True)
+class AttemptTruth:
+    """What really happened at one tightening: the TCP against the nearest hole at contact."""
+
+    t: float
+    hole: str | None
+    lateral_mm: float
+    tilt_deg: float
+    axial_mm: float
+    misalignment_mm: float
+    allowance_mm: float
+    ok: bool
+    code: str
+
+
+@dataclass
+class FaultState:
+    """A scenario fault with its resolved interval [start, end) (start None: not triggered yet)."""
+
+    fault: Fault
+    start: float | None = None
+    unlocked: bool = False  # arm_protective_stop: unlocked after clearance
+    used: int = 0  # nok: attempts consumed
+
+    @property
+    def end(self) -> float:
+        if self.start is None:
+            return INF
+        return INF if self.fault.clear_after_s is None else self.start + self.fault.clear_after_s
+
+    def active(self, t: float) -> bool:
+        return self.start is not None and self.start <= t < self.end
+
+
+class SimWorld:
+    """Ground truth and shared state of one simulated cycle."""
+
+    def __init__(self, seed: int, profile: NoiseProfile, geometry: CellGeometry, part: Part,
+                 scenario: Scenario | None = None, clock: Clock | None = None):
+        self.seed = int(seed)
+        self.profile = profile
+        self.geometry = geometry
+        self.part = part
+        self.scenario = scenario or Scenario()
+        self.clock = clock if clock is not None else VirtualClock()
+        self.rng = dict(zip(STREAMS, (np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(
+            len(STREAMS))), strict=True))
+        self.rng["calibration"] = np.random.default_rng(np.random.SeedSequence([geometry.calibration_seed, 0xCA1]))
+        self.events: list[Event] = []
+        self.stats = WorldStats()
+        self.attempts: list[AttemptTruth] = []
+        self.screwed: set[str] = set(self.scenario.screwed_holes)
+        self.phase_starts: dict[str, list[float]] = {}
+        self.faults = [FaultState(f) for f in self.scenario.faults]
+        for fs in self.faults:
+            if fs.fault.at.time is not None:
+                fs.start = fs.fault.at.time
+        self._draw()
+        for fs in self.faults:
+            if fs.start is not None:
+                self._log_fault_start(fs)
+
+    # --- construction ------------------------------------------------------------------------
+
+    @classmethod
+    def from_seed(cls, seed: int, noise_profile: NoiseProfile, cell_geometry: CellGeometry, part: Part,
+                  scenario: Scenario | None = None, clock: Clock | None = None) -> SimWorld:
+        return cls(seed, noise_profile, cell_geometry, part, scenario, clock)
+
+    def _draw(self) -> None:
+        p, g, sc = self.profile, self.geometry, self.scenario
+        rng = self.rng["placement"]
+        draws = {k: float(getattr(p.placement, k).draw(rng)) for k in
+                 ("roll_deg", "pitch_deg", "yaw_deg", "height_mm", "x_mm", "y_mm")}
+        for k in draws:
+            v = getattr(sc.placement, k)
+            if v is not None:
+                draws[k] = float(v)
+        self.placement = draws
+        # rotate about the part's own origin (the top-face centre), then shift in the WS
+        self.T_WS_P = compose(g.T_WS_P, pose_from_euler(draws["x_mm"] / 1000, draws["y_mm"] / 1000,
+                                                        draws["height_mm"] / 1000, draws["roll_deg"],
+                                                        draws["pitch_deg"], draws["yaw_deg"], degrees=True))
+        self.dock_error = self.draw_dock_error(first=True)
+        cal, rc = p.calibration, self.rng["calibration"]
+        self.T_F_C = perturb(g.T_F_C, rc, cal.arm_camera_translation_mm.scale / 1000,
+                             cal.arm_camera_rotation_deg.scale)
+        self.T_F_TCP = perturb(g.T_F_TCP, rc, cal.tcp_translation_mm.scale / 1000, cal.tcp_rotation_deg.scale)
+        self.T_WS_C = {name: perturb(T, rc, cal.station_camera_translation_mm.scale / 1000,
+                                     cal.station_camera_rotation_deg.scale) for name, T in sorted(g.T_WS_C.items())}
+
+    def draw_dock_error(self, first: bool = False) -> tuple[float, float, float]:
+        """(x mm, y mm, yaw deg) of one docking, in the marker's frame; the first honours overrides."""
+        d, rng = self.profile.docking, self.rng["docking"]
+        err = [float(d.x_mm.draw(rng)), float(d.y_mm.draw(rng)), float(d.yaw_deg.draw(rng))]
+        if first:
+            for i, k in enumerate(("x_mm", "y_mm", "yaw_deg")):
+                v = getattr(self.scenario.docking, k)
+                if v is not None:
+                    err[i] = float(v)
+        return err[0], err[1], err[2]
+
+    # --- truth queries --------------------------------------------------------------------------
+
+    def docked_pose(self, marker: str, error: tuple[float, float, float]) -> np.ndarray:
+        x, y, yaw = self.geometry.markers[marker].dock_pose
+        ex, ey, eyaw = error
+        return compose(planar_pose(x, y, yaw), planar_pose(ex / 1000, ey / 1000, eyaw))
+
+    def T_map_P(self) -> np.ndarray:
+        return compose(self.geometry.T_map_WS, self.T_WS_P)
+
+    def T_B_P(self, T_map_M: np.ndarray) -> np.ndarray:
+        """The true part pose in the arm base frame, for the platform at ``T_map_M``."""
+        return compose(invert(compose(T_map_M, self.geometry.T_M_B)), self.T_map_P())
+
+    def T_B_WS(self, T_map_M: np.ndarray) -> np.ndarray:
+        return compose(invert(compose(T_map_M, self.geometry.T_M_B)), self.geometry.T_map_WS)
+
+    # --- events and faults ----------------------------------------------------------------------
+
+    def log(self, kind: str, device: str, message: str = "", t: float | None = None, **data: Any) -> None:
+        self.events.append(Event(self.clock.now() if t is None else t, kind, device, message, data))
+
+    def _log_fault_start(self, fs: FaultState) -> None:
+        f = fs.fault
+        self.log("fault", f.device or f.kind, f"{f.kind} from {fs.start:.3f}s", t=fs.start, kind_=f.kind)
+        if f.kind in ("base_safety_stop", "arm_protective_stop"):
+            self.stats.stop_times.append(fs.start)
+            if fs.end < INF:
+                self.stats.clear_times.append(fs.end)
+
+    def mark_phase(self, phase: str, t: float) -> None:
+        """A sim device reports that ``phase`` starts at ``t``; phase-triggered faults resolve here."""
+        starts = self.phase_starts.setdefault(phase, [])
+        starts.append(t)
+        for fs in self.faults:
+            at = fs.fault.at
+            if fs.start is None and at.phase == phase and at.occurrence == len(starts):
+                fs.start = t + at.delay_s
+                self._log_fault_start(fs)
+
+    def faults_of(self, kind: str) -> list[FaultState]:
+        return [fs for fs in self.faults if fs.fault.kind == kind and fs.start is not None]
+
+    def active(self, kind: str, t: float, device: str | None = None) -> list[FaultState]:
+        return [fs for fs in self.faults_of(kind) if fs.active(t) and (device is None or fs.fault.device == device)]
+
+    def ack_times(self) -> list[float]:
+        return sorted(fs.start for fs in self.faults_of("operator_ack"))
+
+    def operator_acked(self, t: float) -> bool:
+        """An operator_ack at or before t, and after the latest stop that began at or before t."""
+        starts = [fs.start for k in ("base_safety_stop", "arm_protective_stop") for fs in self.faults_of(k)
+                  if fs.start <= t]
+        since = max(starts) if starts else -INF
+        return any(since <= a <= t for a in self.ack_times())
+
+    def last_misalignment_mm(self, hole: str | None = None) -> float | None:
+        """True misalignment (mm) of the latest tightening (of ``hole``, if given), for reports."""
+        for a in reversed(self.attempts):
+            if hole is None or a.hole == hole:
+                return a.misalignment_mm
+        return None
+
+    def base_halt_intervals(self) -> list[tuple[float, float]]:
+        """When the scanners hold the platform (and the arm): the field violation, and after it,
+        if the stop needs an operator's acknowledgement, until the first ack after clearance."""
+        out = []
+        for fs in self.faults_of("base_safety_stop"):
+            end = fs.end
+            if fs.fault.require_ack and end < INF:
+                end = next((a for a in self.ack_times() if a >= end), INF)
+            out.append((fs.start, end))
+        return out
+
+    def base_halted(self, t: float) -> bool:
+        return any(a <= t < b for a, b in self.base_halt_intervals())
+
+    def halted_time(self, t0: float, t1: float) -> float:
+        """Length of [t0, t1] covered by base-scanner halts (the union of intervals)."""
+        iv = sorted((max(a, t0), min(b, t1)) for a, b in self.base_halt_intervals() if b > t0 and a < t1)
+        total, cur_a, cur_b = 0.0, None, None
+        for a, b in iv:
+            if cur_b is None or a > cur_b:
+                if cur_b is not None:
+                    total += cur_b - cur_a
+                cur_a, cur_b = a, b
+            else:
+                cur_b = max(cur_b, b)
+        if cur_b is not None:
+            total += cur_b - cur_a
+        return total
+
+    def dropped(self, device: str, t: float) -> bool:
+        names = {device, "workstation"} if device in ("c1", "c2") else {device}
+        return any(self.active("device_drop", t, d) for d in names)
+
+    def drop_start(self, device: str, t0: float, t1: float) -> float | None:
+        """The first moment in [t0, t1] at which ``device`` is dropped, if any."""
+        names = {device, "workstation"} if device in ("c1", "c2") else {device}
+        cands = [max(fs.start, t0) for fs in self.faults_of("device_drop") if fs.fault.device in names
+                 and fs.start <= t1 and fs.end > t0]
+        return min(cands) if cands else None
+
+    def slow_factor(self, device: str, t: float) -> float:
+        f = 1.0
+        for fs in self.active("device_slow", t, device):
+            f *= fs.fault.factor
+        return f
+
+    def protective_stop_start(self, t0: float, t1: float) -> float | None:
+        cands = [fs.start for fs in self.faults_of("arm_protective_stop") if t0 <= fs.start <= t1]
+        return min(cands) if cands else None
+
+    def protective_stop_latched(self, t: float) -> bool:
+        return any(fs.start <= t and not fs.unlocked for fs in self.faults_of("arm_protective_stop"))
+
+    def protective_stop_cause(self, t: float) -> bool:
+        return bool(self.active("arm_protective_stop", t))
+
+    def any_stop(self, t: float) -> bool:
+        return self.base_halted(t) or self.protective_stop_latched(t)
+
+    def motion_command(self, device: str, command: str, t: float) -> None:
+        """Every motion command passes here so commands issued during a stop are counted."""
+        if self.any_stop(t):
+            self.stats.motion_commands_during_stop += 1
+            self.log("motion_during_stop", device, command, t=t)
+
+    def glare_holes(self, t: float) -> tuple[str, ...]:
+        return tuple(fs.fault.hole for fs in self.active("glare", t))
+
+    def extra_blobs(self, t: float) -> tuple[tuple[float, float], ...]:
+        return tuple((fs.fault.x_mm, fs.fault.y_mm) for fs in self.active("extra_blob", t))
+
+    def take_nok(self, hole: str | None, t: float) -> str | None:
+        """An injected NOK for this hole now, consuming one of its attempts."""
+        for fs in self.faults_of("nok"):
+            if fs.fault.hole == hole and fs.start <= t and fs.used < fs.fault.attempts:
+                fs.used += 1
+                return fs.fault.code
+        return None

@@ -1,0 +1,11 @@
+"""Fixtures for the device tests."""
+
+from __future__ import annotations
+
+import pytest
+from _simhelp import make_cell
+
+
+@pytest.fixture
+def cell_clock():
+    return make_cell()
