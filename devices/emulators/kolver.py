@@ -1,0 +1,199 @@
+"""A Kolver EDU 2AE/TOP-class controller on a pseudo-terminal pair, for ``devices.kolver``.
+
+The emulator keeps the master side of ``os.openpty()``; the adapter opens the slave like any
+serial port, by its ``/dev/pts/N`` name or through the fixed symlink ``link`` (default
+``/tmp/screwdrive-kolver``) that the emulator creates so a cell file can name a stable path.
+The slave is put in raw mode: no echo, no line discipline, like a real RS232 line.
+
+It speaks the adapter's default dialect (``devices.kolver.DEFAULT_COMMANDS`` and
+``DEFAULT_LINE_FORMAT``): ``PSET nn`` -> ``ACK PSET nn``; ``START`` -> after ``tighten_s`` one result
+line ``RESULT <seq> P<nn> T<torque> A<angle> OK|NOK [code]``; ``STOP`` -> ``ACK STOP``.
+
+Fault switches: ``nok_next`` (the next N tightenings are NOK ``nok_code``), ``garbage_next``
+(the next N results are replaced by a line of noise), ``silent_next`` (the next N starts get no
+reply at all), :meth:`KolverEmulator.unplug` (closes the master: the adapter's reads fail with
+EIO, like a pulled cable).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import random
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+DEFAULT_LINK = "/tmp/screwdrive-kolver"
+RESULT_TEMPLATE = "RESULT {seq:04d} P{program:02d} T{torque:.3f} A{angle:.1f} {result}{code}\r\n"
+
+
+@dataclass
+class KolverFaults:
+    nok_next: int = 0
+    nok_code: str = "TORQUE_LOW"
+    garbage_next: int = 0
+    silent_next: int = 0
+
+
+class KolverEmulator:
+    """Default final torque 2.2 Nm: inside the M4 window of the shipped trees (1.9-2.5 Nm)."""
+
+    def __init__(self, link: str | None = DEFAULT_LINK, tighten_s: float = 0.3, target_torque_nm: float = 2.2,
+                 seed: int = 0, result_template: str = RESULT_TEMPLATE, faults: dict | None = None) -> None:
+        self.tighten_s, self.target = tighten_s, target_torque_nm
+        self.template = result_template
+        self.faults = KolverFaults(**(faults or {}))
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo: the adapter must not read its own commands back
+        self.slave_name = os.ttyname(self._slave)
+        self.link = link
+        if link:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(link)
+            os.symlink(self.slave_name, link)
+        self.program = 1
+        self.seq = 0
+        self.received: list[str] = []
+        self._stop = threading.Event()
+        self._timers: list[threading.Timer] = []
+        self._thread: threading.Thread | None = None
+
+    @property
+    def port(self) -> str:
+        """What a cell file names: the symlink if there is one, else the pty."""
+        return self.link or self.slave_name
+
+    def start(self) -> KolverEmulator:
+        self._thread = threading.Thread(target=self._loop, name="kolver-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def set_faults(self, **kw: object) -> None:
+        with self._lock:
+            for k, v in kw.items():
+                if not hasattr(self.faults, k):
+                    raise ValueError(f"unknown Kolver emulator fault {k!r}")
+                setattr(self.faults, k, v)
+
+    def _send(self, text: str) -> None:
+        with self._lock:
+            fd = self.master
+        if fd < 0:
+            return
+        try:
+            os.write(fd, text.encode("ascii"))
+        except OSError as exc:
+            log.debug("kolver-emulator: write failed: %s", exc)
+
+    def _loop(self) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            fd = self.master
+            if fd < 0:
+                return
+            try:
+                ready, _, _ = select.select([fd], [], [], 0.1)
+                if not ready:
+                    continue
+                chunk = os.read(fd, 256)
+            except (OSError, ValueError):
+                return
+            buf += chunk
+            while True:
+                idx = min((i for i in (buf.find(b"\r"), buf.find(b"\n")) if i >= 0), default=-1)
+                if idx < 0:
+                    break
+                line, buf = buf[:idx].decode("ascii", errors="replace").strip(), buf[idx + 1:]
+                if line:
+                    self._command(line)
+
+    def _command(self, line: str) -> None:
+        self.received.append(line)
+        word, _, arg = line.partition(" ")
+        word = word.upper()
+        if word == "PSET":
+            try:
+                self.program = int(arg)
+            except ValueError:
+                self._send(f"ERR PSET {arg}\r\n")
+                return
+            self._send(f"ACK PSET {self.program:02d}\r\n")
+        elif word == "START":
+            with self._lock:
+                if self.faults.silent_next > 0:
+                    self.faults.silent_next -= 1
+                    return
+            t = threading.Timer(self.tighten_s, self._finish_tightening)
+            t.daemon = True
+            self._timers.append(t)
+            t.start()
+        elif word == "STOP":
+            for t in self._timers:
+                t.cancel()
+            self._send("ACK STOP\r\n")
+        else:
+            self._send(f"ERR {line[:20]}\r\n")
+
+    def _finish_tightening(self) -> None:
+        with self._lock:
+            self.seq += 1
+            f = self.faults
+            if f.garbage_next > 0:
+                f.garbage_next -= 1
+                text = "#%$ T?? 0x1F\x7f RES" + "".join(self._rng.choice("01AZ:;") for _ in range(8)) + "\r\n"
+            else:
+                nok = f.nok_next > 0
+                if nok:
+                    f.nok_next -= 1
+                    torque, angle, result, code = 0.35 * self.target, 120.0, "NOK", f" {f.nok_code}"
+                else:
+                    torque = self.target + self._rng.gauss(0.0, 0.01)
+                    angle, result, code = 360.0 + self._rng.gauss(0.0, 15.0), "OK", ""
+                text = self.template.format(seq=self.seq, program=self.program, torque=torque, angle=angle,
+                                            result=result, code=code)
+        self._send(text)
+
+    def unplug(self) -> None:
+        """Close the master side: the adapter's next read fails (EIO), as when a cable is pulled."""
+        with self._lock:
+            fd, self.master = self.master, -1
+        if fd >= 0:
+            os.close(fd)
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._timers:
+            t.cancel()
+        self.unplug()
+        with contextlib.suppress(OSError):
+            os.close(self._slave)
+        if self.link:
+            with contextlib.suppress(OSError):
+                if os.path.islink(self.link) and os.readlink(self.link) == self.slave_name:
+                    os.unlink(self.link)
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+    def __enter__(self) -> KolverEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def wait_for(predicate, timeout_s: float = 5.0, period_s: float = 0.02) -> bool:
+    """Test helper: poll ``predicate`` until true or the timeout (wall time)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period_s)
+    return bool(predicate())

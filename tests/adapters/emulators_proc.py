@@ -1,0 +1,42 @@
+"""Start `screwdrive emulate` in a subprocess for tests (stopped with SIGTERM)."""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SCRIPT = """
+import argparse, sys
+from executive import emulate_cli
+p = argparse.ArgumentParser(prog="screwdrive"); sub = p.add_subparsers(dest="command")
+emulate_cli.add_parser(sub)
+a = p.parse_args(); sys.exit(a.func(a))
+"""
+
+
+@contextlib.contextmanager
+def emulators(*args: str, cwd: Path, timeout_s: float = 20.0):
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, "emulate", *args], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"emulators exited: {''.join(lines)}")
+            lines.append(line)
+            if line.strip() == "ready":
+                break
+        else:
+            raise RuntimeError("emulators did not become ready")
+        yield lines
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
