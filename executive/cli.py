@@ -15,10 +15,15 @@ from collections.abc import Sequence
 
 import py_trees
 
+from behaviours import keys
+from executive import bench_cli, doctor_cli, emulate_cli, journal_cli, perceive_cli, station_cli
+from executive.journal import JournalError
 from executive.loader import load_variant, parse_override
 from executive.nodes import default_registry
+from executive.report import hole_table, summary
 from executive.runner import Runner, halt_on_signals, node_path
-from executive.session import open_session, resolve_tree_path
+from executive.session import compile_only, open_session, resolve_tree_path
+from executive.trace_cli import add_trace_arguments
 from perception.yamlspec import SpecError, schema_rows
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
@@ -61,13 +66,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 # -- show -------------------------------------------------------------------------------------
 def cmd_show(args: argparse.Namespace) -> int:
-    session = open_session(args.file, cell=args.cell, overrides=_overrides(args.set))
-    root = session.tree.root
+    variant, tree = compile_only(args.file, overrides=_overrides(args.set))
     if args.dot:
-        print(py_trees.display.dot_tree(root).to_string())
+        print(py_trees.display.dot_tree(tree.root).to_string())
     else:
-        print(f"variant {session.variant.variant} ({session.variant.path})")
-        print(py_trees.display.unicode_tree(root))
+        print(f"variant {variant.variant} ({variant.path})")
+        print(py_trees.display.unicode_tree(tree.root))
     return EXIT_OK
 
 
@@ -99,50 +103,76 @@ def cmd_nodes(args: argparse.Namespace) -> int:
 
 # -- run --------------------------------------------------------------------------------------
 class Progress:
-    """Prints a line to stderr when the running leaf changes, so a person can follow the run."""
+    """Prints a line to stderr whenever a step starts running or fails, so a person can follow the
+    run: clock time, the step, the phase (hole k of n) and the step's own words."""
 
     def __init__(self, clock, stream=sys.stderr) -> None:
-        self.clock, self.stream, self._last = clock, stream, None
+        self.clock, self.stream = clock, stream
+        self._running: set[int] = set()
+        self._failed: set[int] = set()
 
     def __call__(self, tree: py_trees.trees.BehaviourTree) -> None:
-        tip = tree.root.tip()
-        if tip is None:
-            return
-        path = node_path(tip)
-        if path != self._last:
-            self._last = path
-            msg = f" — {tip.feedback_message}" if tip.feedback_message else ""
-            print(f"[{self.clock.now():8.2f} s] {tip.status.value:<8} {path}{msg}", file=self.stream)
+        phase = py_trees.blackboard.Blackboard.storage.get(keys.PHASE)
+        where = f" [{phase}]" if phase else ""
+        running, failed = set(), set()
+        for node in tree.root.iterate():
+            if node.children:
+                continue
+            if node.status == py_trees.common.Status.RUNNING:
+                running.add(id(node))
+                if id(node) not in self._running:
+                    self._line("RUNNING", node, where)
+            elif node.status == py_trees.common.Status.FAILURE and node.name != "Safety stop?":
+                failed.add(id(node))
+                if id(node) not in self._failed:
+                    self._line("FAILURE", node, where)
+        self._running, self._failed = running, failed
+
+    def _line(self, status: str, node, where: str) -> None:
+        msg = f" — {node.feedback_message}" if node.feedback_message else ""
+        print(f"[{self.clock.now():8.2f} s] {status:<8} {node.name}{where}{msg}", file=self.stream)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    session = open_session(args.file, cell=args.cell, seed=args.seed, overrides=_overrides(args.set),
-                           rate_hz=args.rate)
+    try:
+        session = open_session(args.file, cell=args.cell, seed=args.seed, overrides=_overrides(args.set),
+                               rate_hz=args.rate, scenario=args.scenario, journal=args.journal,
+                               resume=args.resume, out_dir=args.out)
+    except JournalError as exc:
+        _err(f"screwdrive: {exc}")
+        return EXIT_INVALID
     runner = Runner(session.tree, session.clock, rate_hz=session.rate_hz, max_time_s=args.max_time)
     if not args.quiet:
         runner.post_tick.append(Progress(session.clock))
-    session.tree.setup(timeout=args.setup_timeout)
+        if session.resumed:
+            _err(f"resuming cycle #{session.journal.cycle_id} from {session.journal.path}")
+    from executive.tracer import tracer_from_args  # imports rerun: only when running
+
+    tracer = tracer_from_args(args, session, out_dir=session.out_dir)
+    if tracer is not None:
+        runner.post_tick.append(tracer)
     try:
+        session.tree.setup(timeout=args.setup_timeout)
         with halt_on_signals(runner.stop):
             result = runner.run()
     finally:
         session.tree.shutdown()
-    clock_kind = "virtual" if session.clock.is_virtual else "wall"
-    summary = {
-        "status": result.outcome,
-        "variant": session.variant.variant,
-        "seed": session.seed,
-        "clock": clock_kind,
-        "time_s": round(result.time_s, 3),
-        "wall_s": round(result.wall_s, 3),
-        "ticks": result.ticks,
-        "message": result.message,
-    }
+        if tracer is not None:
+            tracer.close()
+    report = summary(session, result)
+    session.close(result.outcome, result.message)
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(report))
     else:
-        print(f"{session.variant.variant}: {result.outcome} after {result.time_s:.2f} s {clock_kind} time, "
+        if report["holes"] and session.variant.variant != "demo":
+            print(hole_table(report["holes"]))
+        stops = report["safety_stops"]
+        if stops:
+            print(f"safety stops: {len(stops)} ("
+                  + ", ".join(f"{s['source']} at {s['started_at']:.1f} s" for s in stops) + ")")
+        print(f"{session.variant.variant}: {result.outcome} after {result.time_s:.2f} s {report['clock']} time, "
               f"{result.ticks} ticks ({result.wall_s:.2f} s wall) — {result.message}")
+        print(f"journal: {session.journal.path}")
     if result.outcome == "interrupted":
         _err(f"screwdrive: {result.message}; running behaviours were stopped")
     return result.exit_code
@@ -196,11 +226,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(p)
     p.add_argument("--max-time", type=float, metavar="S", help="stop after S seconds of run time (exit 1)")
     p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the cell's tick_hz, else 20)")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="twin scenario: placement, noise overrides, faults (a path, or a name in trees/scenarios/)")
+    p.add_argument("--journal", metavar="PATH", help="journal (SQLite) to record into (default: OUT/journal.sqlite)")
+    p.add_argument("--resume", action="store_true",
+                   help="take up the journal's last unfinished cycle of this variant (finished holes are skipped)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: runs/<variant>-<time>-s<seed>)")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--setup-timeout", type=float, default=15.0, metavar="S",
                    help="time allowed for behaviours' setup (device connections), wall seconds")
+    add_trace_arguments(p)
     p.set_defaults(func=cmd_run)
+
+    for module in (journal_cli, perceive_cli, bench_cli, emulate_cli, doctor_cli, station_cli):
+        module.add_parser(sub)
     return parser
 
 

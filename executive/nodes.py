@@ -8,7 +8,15 @@ from behaviours.registry import Registry
 from executive import builtins
 
 #: Behaviour modules whose @register-annotated classes become node types, in listing order.
-BEHAVIOUR_MODULES = ("behaviours.timing",)
+BEHAVIOUR_MODULES = (
+    "behaviours.timing",
+    "behaviours.safety",
+    "behaviours.base_motion",
+    "behaviours.station",
+    "behaviours.arm_vision",
+    "behaviours.screwing",
+    "behaviours.cycle",
+)
 #: Modules exposing a ``SPECS`` list of declarations that wrap classes we don't own (py_trees').
 SPEC_MODULES = ("behaviours.basic",)
 

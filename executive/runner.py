@@ -145,13 +145,15 @@ def node_path(node: py_trees.behaviour.Behaviour) -> str:
 
 
 def failure_reason(root: py_trees.behaviour.Behaviour) -> str:
-    """The deepest failed node that said why (its feedback message), for the user."""
-    best, best_depth = None, -1
-    for node in root.iterate():
-        if node.status == Status.FAILURE and node.feedback_message:
-            depth = node_path(node).count("/")
-            if depth > best_depth:
-                best, best_depth = node, depth
+    """Why the tree failed, for a person: follow the failure down from the root (a sequence's failed
+    child, a selector's last one, a decorator's child) and report the deepest node on that path
+    that said why."""
+    node, best = root, None
+    while node is not None:
+        if node.feedback_message:
+            best = node
+        failed = [c for c in getattr(node, "children", []) if c.status == Status.FAILURE]
+        node = failed[-1] if failed else None
     if best is None:
         return "tree failed"
     return f"{node_path(best)}: {best.feedback_message}"

@@ -1,34 +1,43 @@
-"""Everything one run needs, assembled from a variant file: the checked tree, part, cell, clock."""
+"""Everything one run needs, assembled from a variant file: the checked tree, part, cell, clock,
+journal and context — and closed again in one place."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import concurrent.futures
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import py_trees
 
 from behaviours.context import Context
+from devices.cell import Cell, load_cell, read_cell_file
 from devices.clock import Clock, VirtualClock, WallClock
+from devices.sim.scenario import Scenario, load_scenario
+from executive.journal import Journal, JournalError
 from executive.loader import Variant, build_tree, load_variant
-from perception import yamlspec
 from perception.part import Part, load_part
 from perception.yamlspec import Mark, Problem, SpecError
 from trees import trees_root
 
 DEFAULT_CELL = "cells/sim.yaml"
-DEFAULT_RATE_HZ = 20.0
 
 
-def resolve_tree_path(arg: str) -> Path:
-    """A tree given as a path, or as the name of a shipped tree (``assembly_object_1``)."""
+def resolve_tree_path(arg: str | Path) -> Path:
+    """A file given as a path, or as the name of a shipped one (``assembly_object_1``,
+    ``cells/emulated``, ``scenarios/nok_retry``)."""
     p = Path(arg)
     if p.exists():
         return p
-    for candidate in (trees_root() / arg, trees_root() / f"{arg}.yaml"):
+    for candidate in (trees_root() / p, trees_root() / f"{p}.yaml"):
         if candidate.is_file():
             return candidate
     return p  # the loader reports "file not found" at this path
+
+
+def default_out_dir(variant: str, seed: int) -> Path:
+    return Path("runs") / f"{variant}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
 
 
 @dataclass
@@ -40,6 +49,25 @@ class Session:
     rate_hz: float
     cell_path: Path
     seed: int
+    cell: Cell
+    part: Part
+    journal: Journal
+    scenario: Scenario | None = None
+    resumed: bool = False
+    out_dir: Path | None = None
+    _executor: Any = field(default=None, repr=False)
+
+    @property
+    def world(self):
+        return self.cell.world
+
+    def close(self, status: str, message: str = "") -> None:
+        """Record the cycle's end in the journal and release threads and files."""
+        self.journal.finish_cycle(status, message)
+        self.journal.close()
+        self.cell.close()
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
 
 
 def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
@@ -48,26 +76,74 @@ def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
     return variant.cell or trees_root() / DEFAULT_CELL
 
 
-def _clock_from_cell(path: Path) -> tuple[Clock, float]:
-    data = yamlspec.load(path)
-    if not isinstance(data, dict):
-        raise SpecError([Problem(Mark(str(path), 1, 1), "a cell file must be a mapping")])
-    kind = data.get("clock", "virtual")
-    if kind not in ("virtual", "wall"):
-        raise SpecError([Problem(data.value_mark("clock"), f"clock: expected virtual or wall, got {kind!r}")])
-    rate = data.get("tick_hz", DEFAULT_RATE_HZ)
-    if not isinstance(rate, (int, float)) or isinstance(rate, bool) or rate <= 0:
-        raise SpecError([Problem(data.value_mark("tick_hz"), f"tick_hz: expected a positive number, got {rate!r}")])
-    return (VirtualClock() if kind == "virtual" else WallClock()), float(rate)
+def _operator_ack(cell: Cell):
+    """Operator acknowledgements: the twin's scenario on a simulated cell. A real cell's come
+    from the workstation (its acknowledge button) when its link offers one."""
+    world = cell.world
+    if world is not None:
+        return lambda since: any(since <= t <= cell.clock.now() for t in world.ack_times())
+    station_ack = getattr(cell.workstation, "operator_acknowledged", None)
+    if callable(station_ack):
+        return station_ack
+    return lambda since: False
+
+
+def make_clock(cell_file, cell_path: Path) -> Clock:
+    """The run's one clock. Virtual time needs every device simulated: a real adapter (or an
+    emulator behind one) lives in real time."""
+    all_sim = all(spec.type == "sim" for spec in cell_file.devices.values())
+    if cell_file.clock == "virtual" and not all_sim:
+        real = ", ".join(f"{role} ({spec.type})" for role, spec in cell_file.devices.items() if spec.type != "sim")
+        raise SpecError([Problem(Mark(str(cell_path), 1, 1),
+                                 f"clock: virtual, but {real} run in real time; use clock: auto or wall")])
+    if cell_file.clock == "wall" or not all_sim:
+        return WallClock()
+    return VirtualClock()
 
 
 def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
-                 overrides: dict[str, Any] | None = None, rate_hz: float | None = None) -> Session:
-    """Check the variant, load its part and cell, and build the tree; SpecError on bad input."""
+                 overrides: dict[str, Any] | None = None, rate_hz: float | None = None,
+                 scenario: str | Path | Scenario | None = None, journal: str | Path | None = None,
+                 resume: bool = False, out_dir: str | Path | None = None) -> Session:
+    """Check the variant, load part, cell (and the twin's world), open the journal, build the
+    tree. Raises SpecError for bad files, JournalError for an unusable journal."""
     py_trees.blackboard.Blackboard.clear()  # py_trees' blackboard is process-wide: start each run clean
-    variant = load_variant(resolve_tree_path(str(tree)), overrides)
-    part: Part | None = load_part(variant.part) if variant.part else None
+    variant = load_variant(resolve_tree_path(tree), overrides)
+    part = load_part(variant.part) if variant.part else None
     cell_path = cell_path_for(variant, cell)
-    clock, cell_rate = _clock_from_cell(cell_path)
-    ctx = Context(clock=clock, part=part, variant=variant.variant, settings=dict(variant.parameters))
-    return Session(variant, ctx, build_tree(variant, ctx), clock, rate_hz or cell_rate, cell_path, seed)
+    cell_file = read_cell_file(cell_path)
+    clock = make_clock(cell_file, cell_path)
+    if scenario is not None and not isinstance(scenario, Scenario):
+        scenario = load_scenario(resolve_tree_path(scenario))
+    the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
+    part = part or the_cell.part
+    out = Path(out_dir) if out_dir else None
+    journal_path = Path(journal) if journal else ((out or default_out_dir(variant.variant, seed)) / "journal.sqlite")
+    jr = Journal(journal_path, clock)
+    resumed = False
+    if resume:
+        resumed = jr.resume_cycle(variant.variant) is not None
+    if not resumed:
+        jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
+    executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
+    ctx = Context(clock=clock, cell=the_cell, part=part, journal=jr, variant=variant.variant,
+                  settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell))
+    bt = build_tree(variant, ctx)
+    ctx.tick_source = lambda: bt.count
+    return Session(variant, ctx, bt, clock, rate_hz or the_cell.tick_hz, cell_path, seed, the_cell, part, jr,
+                   scenario if isinstance(scenario, Scenario) else None, resumed, out or journal_path.parent,
+                   executor)
+
+
+def compile_only(tree: str | Path,
+                 overrides: dict[str, Any] | None = None) -> tuple[Variant, py_trees.trees.BehaviourTree]:
+    """The checked, built tree without a cell or journal (for `show`): behaviours touch devices only
+    when they run, never when built."""
+    py_trees.blackboard.Blackboard.clear()
+    variant = load_variant(resolve_tree_path(tree), overrides)
+    part = load_part(variant.part) if variant.part else None
+    ctx = Context(clock=VirtualClock(), part=part, variant=variant.variant, settings=dict(variant.parameters))
+    return variant, build_tree(variant, ctx)
+
+
+__all__ = ["JournalError", "Session", "compile_only", "open_session", "resolve_tree_path"]

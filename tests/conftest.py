@@ -17,3 +17,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _run_in_a_temporary_folder(tmp_path, monkeypatch):
+    """Runs write their default output (runs/<variant>-...) under the working folder: keep the
+    checkout clean by running every test in its own temporary folder."""
+    monkeypatch.chdir(tmp_path)

@@ -77,7 +77,11 @@ def test_wall_clock_holds_the_rate():
 
 
 def test_sigterm_to_the_cli_stops_the_tree_and_exits_nonzero(tmp_path):
-    (tmp_path / "cell.yaml").write_text("cell: wall\nclock: wall\ntick_hz: 20\n")
+    from trees import trees_root
+
+    sim = (trees_root() / "cells" / "sim.yaml").read_text()
+    (tmp_path / "cell.yaml").write_text(sim.replace("clock: auto", "clock: wall").replace(
+        "part: ../parts/", f"part: {trees_root()}/parts/"))
     tree = tmp_path / "v.yaml"
     tree.write_text(textwrap.dedent("""
         variant: forever

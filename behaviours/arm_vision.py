@@ -1,0 +1,229 @@
+"""The arm camera (paper 4.2.2): align to the part's plane, image it, find and register the holes.
+
+The result is one screwdriver-tip target per CAD hole in the arm base frame (/holes/targets).
+With the ``default`` method the registered holes give the part plane's full pose by PnP with the
+camera intrinsics, so residual tilt and height are corrected; with ``paper`` the holes are mm
+offsets from the image centre (eqs. 8-9) at the aligned stand-off, as the paper assumes.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from py_trees.common import Access, Status
+
+from behaviours import keys
+from behaviours.compute import start_compute
+from behaviours.context import Context
+from behaviours.device_job import DeviceJob, Step
+from behaviours.frames import (
+    camera_view_pose,
+    flange_for,
+    hole_target_from_image_mm,
+    hole_target_from_plane,
+    part_in_ws,
+    pose_distance,
+)
+from behaviours.registry import NodeParams, register
+from behaviours.station import resolve_method
+from perception.geometry import compose, invert
+from perception.holes import HoleDetections, detect_holes
+from perception.registration import register_holes
+
+
+def _have_targets(bb) -> bool:
+    """Once this cycle's hole targets exist, every arm-vision step is done."""
+    return bb.exists(keys.HOLE_TARGETS)
+
+
+def nominal_part_in_ws(ctx: Context, station) -> np.ndarray:
+    """T_WS_P from the station estimate, at the gripper's nominal x, y and yaw."""
+    seat = ctx.cell.calibration.T_WS_P_nominal(ctx.part)
+    x, y = seat[0, 3] * 1000.0, seat[1, 3] * 1000.0
+    return part_in_ws(station.roll_deg, station.pitch_deg, station.height_mm, (x, y))
+
+
+@register("align_arm", reads=(keys.STATION_POSE, keys.HOLE_TARGETS), writes=(keys.ARM_VIEW_POSE,), category="arm")
+class AlignArm(DeviceJob):
+    """Moves the arm camera so its axis is normal to the part's plane (roll, pitch from the station
+    cameras), ``standoff_m`` above the screwing surface at the estimated height (paper 4.1). The
+    workstation frame comes from the cell's taught T_B_WS. Already done when the hole targets of
+    this cycle exist, or the flange is at the view pose."""
+
+    class Params(NodeParams):
+        standoff_m: float | None = None  # None: the cell's camera_standoff_m
+        speed: float = 0.25
+        acceleration: float = 1.2
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.STATION_POSE, access=Access.READ)
+        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
+        self.bb.register_key(keys.ARM_VIEW_POSE, access=Access.WRITE)
+
+    def steps(self) -> list[Step]:
+        if _have_targets(self.bb):
+            return []
+        cal, arm = self.ctx.require_cell().calibration, self.ctx.cell.arm
+        standoff = self.params.standoff_m or cal.camera_standoff_m
+        T_WS_P = nominal_part_in_ws(self.ctx, self.bb.get(keys.STATION_POSE))
+        T_WS_C = camera_view_pose(T_WS_P, standoff, self.ctx.part.screw_surface_z_mm / 1000.0)
+        T_B_F = flange_for(compose(cal.T_B_WS.T, T_WS_C), cal.T_F_C.T)
+        self.bb.set(keys.ARM_VIEW_POSE, T_B_F)
+        dt, dr = pose_distance(arm.flange_pose(), T_B_F)
+        if dt < 2e-4 and dr < 2e-3:
+            return []
+        return [lambda: arm.move_l(T_B_F, self.params.speed, self.params.acceleration)]
+
+
+@register("capture_arm_image", reads=(keys.HOLE_TARGETS,), writes=(keys.ARM_FRAME,), category="arm")
+class CaptureArmImage(DeviceJob):
+    """Takes one arm-camera image once the arm is still. Each run takes a new image (a retry
+    re-images); already done when this cycle's hole targets exist."""
+
+    def __init__(self, name: str, params: NodeParams, ctx: Context):
+        super().__init__(name, ctx)
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
+        self.bb.register_key(keys.ARM_FRAME, access=Access.WRITE)
+
+    def steps(self) -> list[Step]:
+        if _have_targets(self.bb):
+            return []
+        return [self.ctx.require_cell().arm_camera.capture]
+
+    def finished(self, state) -> Status:
+        frame = state.result
+        self.bb.set(keys.ARM_FRAME, frame)
+        self.feedback_message = f"image {frame.seq} from {frame.camera}"
+        return Status.SUCCESS
+
+
+def expected_radius_px(ctx: Context, standoff_m: float) -> float:
+    """The holes' bore radius in pixels at the view stand-off (the search range for detection)."""
+    fx = ctx.cell.calibration.arm_camera.fx
+    return min(h.diameter_mm for h in ctx.part.holes) / 2.0 / 1000.0 * fx / standoff_m
+
+
+@register("detect_holes", reads=(keys.ARM_FRAME, keys.HOLE_TARGETS), writes=(keys.HOLE_DETECTIONS,), category="arm")
+class DetectHoles(DeviceJob):
+    """Finds the circular holes in the arm image (paper: binarise, blur, Hough; default: Hough
+    candidates refined to sub-pixel centres). Fails when none is found."""
+
+    class Params(NodeParams):
+        method: Literal["auto", "paper", "default"] = "auto"
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        for key, access in ((keys.ARM_FRAME, Access.READ), (keys.HOLE_TARGETS, Access.READ),
+                            (keys.HOLE_DETECTIONS, Access.WRITE)):
+            self.bb.register_key(key, access=access)
+
+    def steps(self) -> list[Step]:
+        if _have_targets(self.bb):
+            return []
+        frame = self.bb.get(keys.ARM_FRAME)
+        method = resolve_method(self.params.method, self.ctx)
+        radius = expected_radius_px(self.ctx, self.ctx.require_cell().calibration.camera_standoff_m)
+        return [lambda: start_compute(self.ctx, "hole detection", detect_holes, frame.image, self.ctx.part, method,
+                                      frame.intrinsics, radius)]
+
+    def finished(self, state) -> Status:
+        detections: HoleDetections = state.result
+        self.bb.set(keys.HOLE_DETECTIONS, detections)
+        if len(detections.holes) == 0:
+            self.feedback_message = f"no holes found ({detections.message or detections.method})"
+            return Status.FAILURE
+        self.feedback_message = f"{len(detections.holes)} holes found ({detections.method})"
+        return Status.SUCCESS
+
+
+@register("register_holes", reads=(keys.HOLE_DETECTIONS, keys.ARM_FRAME, keys.STATION_POSE),
+          writes=(keys.HOLE_REGISTRATION, keys.HOLE_TARGETS), category="arm")
+class RegisterHoles(DeviceJob):
+    """Registers the CAD hole pattern to the detections and computes each hole's screwdriver-tip
+    target in the arm base frame. The expected in-image rotation (from the taught workstation pose)
+    breaks the pattern's symmetry. Fails on an ``ambiguous`` or ``failed`` registration, or (with
+    ``require_all_visible``) when a hole still to be screwed was not itself detected — a hole
+    hidden by glare is re-imaged rather than guessed — or (default method only) when the
+    residual exceeds ``max_rms_px``."""
+
+    class Params(NodeParams):
+        method: Literal["auto", "paper", "default"] = "auto"
+        require_all_visible: bool = True
+        max_rms_px: float = 3.0
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        for key, access in ((keys.HOLE_DETECTIONS, Access.READ), (keys.ARM_FRAME, Access.READ),
+                            (keys.STATION_POSE, Access.READ), (keys.ARM_VIEW_POSE, Access.READ),
+                            (keys.HOLE_REGISTRATION, Access.WRITE), (keys.HOLE_TARGETS, Access.WRITE)):
+            self.bb.register_key(key, access=access)
+
+    def steps(self) -> list[Step]:
+        if _have_targets(self.bb):
+            return []
+        cell = self.ctx.require_cell()
+        cal = cell.calibration
+        frame = self.bb.get(keys.ARM_FRAME)
+        T_B_C = compose(cell.arm.flange_pose(), cal.T_F_C.T)  # where the camera was: the arm is still
+        T_C_P_prior = compose(invert(T_B_C), cal.T_B_WS.T, nominal_part_in_ws(self.ctx, self.bb.get(keys.STATION_POSE)))
+        x_axis = T_C_P_prior[:3, 0]
+        expected_rotation = float(np.degrees(np.arctan2(-x_axis[1], x_axis[0])))  # CCW as seen in the image
+        method = resolve_method(self.params.method, self.ctx)
+        detections = self.bb.get(keys.HOLE_DETECTIONS)
+
+        def work():
+            reg = register_holes(detections, self.ctx.part, method, expected_rotation, frame.intrinsics, T_C_P_prior)
+            return reg, T_B_C, T_C_P_prior
+
+        return [lambda: start_compute(self.ctx, "hole registration", work)]
+
+    def finished(self, state) -> Status:
+        reg, T_B_C, T_C_P_prior = state.result
+        self.bb.set(keys.HOLE_REGISTRATION, reg)
+        if reg.status != "ok":
+            self.feedback_message = f"registration {reg.status}: {reg.message}"
+            return Status.FAILURE
+        # The paper's pipeline has no residual check; it runs without one so that its accuracy
+        # can be measured as the paper ran it.
+        if reg.method != "paper" and reg.rms_px > self.params.max_rms_px:
+            self.feedback_message = f"registration residual {reg.rms_px:.2f} px > {self.params.max_rms_px} px"
+            return Status.FAILURE
+        todo = [h for h in self.ctx.part.hole_ids
+                if self.ctx.journal is None or self.ctx.journal.hole_status(h) is None]
+        unseen = [h for h in todo if h not in reg.matches]
+        if self.params.require_all_visible and unseen:
+            self.feedback_message = f"hole(s) {', '.join(unseen)} not seen in the image; re-imaging"
+            return Status.FAILURE
+        targets = {}
+        part = self.ctx.part
+        for i, hole_id in enumerate(reg.hole_ids):
+            hole = part.hole(hole_id)
+            if reg.plane_pose is not None:
+                targets[hole_id] = hole_target_from_plane(T_B_C, reg.plane_pose.T_C_P, hole.position_m)
+            elif reg.holes_mm is not None:
+                # Paper: the camera is taken as normal to the plane at the aligned stand-off above
+                # the screwing surface (its depth), which is what eqs. 8-9 assume.
+                depth = self._paper_depth(T_C_P_prior, hole)
+                targets[hole_id] = hole_target_from_image_mm(T_B_C, reg.holes_mm[i], depth)
+            else:
+                self.feedback_message = "registration gave neither a plane pose nor mm positions"
+                return Status.FAILURE
+        self.bb.set(keys.HOLE_TARGETS, targets)
+        self.feedback_message = (f"{len(reg.matches)} of {len(reg.hole_ids)} holes matched, rms {reg.rms_px:.2f} px"
+                                 f" ({reg.method})")
+        return Status.SUCCESS
+
+    @staticmethod
+    def _paper_depth(T_C_P_prior: np.ndarray, hole) -> float:
+        """Depth of a hole's surface point along the camera axis under the paper's assumption
+        (camera normal to the plane): the prior's depth of the part origin, less the hole's z."""
+        return float(T_C_P_prior[2, 3] - hole.z_mm / 1000.0)

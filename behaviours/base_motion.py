@@ -1,0 +1,57 @@
+"""Mobile base leaves: drive to the station, dock, undock (paper Fig. 2, first row)."""
+
+from __future__ import annotations
+
+from behaviours.context import Context
+from behaviours.device_job import DeviceJob, Step
+from behaviours.registry import NodeParams, register
+
+
+@register("navigate", category="base")
+class Navigate(DeviceJob):
+    """Drives the base to a named map goal. Already done when the base reports it is at that goal
+    or docked (docking happens at the goal)."""
+
+    class Params(NodeParams):
+        goal: str
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+
+    def steps(self) -> list[Step]:
+        base = self.ctx.require_cell().base
+        state = base.state()
+        if state.at_goal == self.params.goal or state.docked_marker:
+            return []
+        return [lambda: base.navigate(self.params.goal)]
+
+
+@register("dock", category="base")
+class Dock(DeviceJob):
+    """Docks the base to the station's marker. Already done when docked to that marker."""
+
+    class Params(NodeParams):
+        marker: str
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+
+    def steps(self) -> list[Step]:
+        base = self.ctx.require_cell().base
+        if base.state().docked_marker == self.params.marker:
+            return []
+        return [lambda: base.dock(self.params.marker)]
+
+
+@register("undock", category="base")
+class Undock(DeviceJob):
+    """Leaves the docking marker. Already done when not docked."""
+
+    def __init__(self, name: str, params: NodeParams, ctx: Context):
+        super().__init__(name, ctx)
+
+    def steps(self) -> list[Step]:
+        base = self.ctx.require_cell().base
+        return [base.undock] if base.state().docked_marker else []

@@ -1,0 +1,62 @@
+"""The end of a cycle: park the arm, optionally leave the station, and give the verdict."""
+
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Access, Status
+
+from behaviours import keys
+from behaviours.context import Context
+from behaviours.device_job import DeviceJob, Step
+from behaviours.registry import NodeParams, register
+
+
+@register("finish", reads=(keys.HOLE_RESULTS, keys.HOLE_TARGETS), category="cycle")
+class Finish(DeviceJob):
+    """Parks the arm at the cell's home joints, undocks if asked, and succeeds only when every
+    hole of the part is OK in the journal (otherwise FAILURE naming the holes that are not).
+    Parking is skipped when the arm is already home."""
+
+    class Params(NodeParams):
+        park: bool = True
+        undock: bool = False
+        speed: float = 1.05
+        acceleration: float = 1.4
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.HOLE_RESULTS, access=Access.READ)
+
+    def steps(self) -> list[Step]:
+        cell = self.ctx.require_cell()
+        out: list[Step] = []
+        home = cell.geometry.home_q if cell.geometry is not None else None
+        away = home is not None and np.max(np.abs(np.asarray(cell.arm.joints()) - np.asarray(home))) > 1e-3
+        if self.params.park and away:
+            out.append(lambda: cell.arm.move_j(home, self.params.speed, self.params.acceleration))
+        if self.params.undock and cell.base.state().docked_marker:
+            out.append(cell.base.undock)
+        return out
+
+    def finished(self, state) -> Status:
+        return self._verdict()
+
+    def nothing_to_do(self) -> Status:
+        return self._verdict()
+
+    def _verdict(self) -> Status:
+        holes = self.ctx.part.hole_ids if self.ctx.part is not None else []
+        journal = self.ctx.journal
+        if journal is not None:
+            statuses = {h: journal.hole_status(h) for h in holes}
+        else:
+            results = self.bb.get(keys.HOLE_RESULTS) if self.bb.exists(keys.HOLE_RESULTS) else {}
+            statuses = {h: getattr(results.get(h), "result", None) for h in holes}
+        bad = {h: s or "not done" for h, s in statuses.items() if s != "ok"}
+        if bad:
+            self.feedback_message = "holes not OK: " + ", ".join(f"{h} ({s})" for h, s in bad.items())
+            return Status.FAILURE
+        self.feedback_message = f"all {len(holes)} holes OK"
+        return Status.SUCCESS

@@ -1,0 +1,58 @@
+"""Geometry of the cycle (paper Fig. 5): where to put the arm camera, where each hole is.
+
+Frames: B arm base, F flange, C arm camera, TCP screwdriver tip, WS workstation, P part.
+The tool's z axis points out of the tool; a hole is driven with TCP z along the part's -z.
+Pure functions on 4x4 poses (metres), so they are tested without devices.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from perception.geometry import compose, invert, make_pose
+
+#: Rotation of a frame looking down at the part (camera or tool): x along part x, z along part -z.
+LOOK_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def part_in_ws(roll_deg: float, pitch_deg: float, height_mm: float, xy_mm=(0.0, 0.0),
+               yaw_deg: float = 0.0) -> np.ndarray:
+    """T_WS_P from the station estimate: the part's origin at (x, y, height), tilted by roll/pitch."""
+    R = Rotation.from_euler("xyz", [roll_deg, pitch_deg, yaw_deg], degrees=True)
+    return make_pose(R, np.array([xy_mm[0], xy_mm[1], height_mm]) / 1000.0)
+
+
+def camera_view_pose(T_WS_P: np.ndarray, standoff_m: float, surface_z_m: float = 0.0) -> np.ndarray:
+    """T_WS_C: camera axis normal to the part's plane, ``standoff_m`` above the screwing surface."""
+    T_P_C = make_pose(LOOK_DOWN, (0.0, 0.0, surface_z_m + standoff_m))
+    return compose(T_WS_P, T_P_C)
+
+
+def flange_for(T_B_X: np.ndarray, T_F_X: np.ndarray) -> np.ndarray:
+    """The flange pose that puts a rigidly mounted frame X (camera, TCP) at T_B_X."""
+    return compose(T_B_X, invert(T_F_X))
+
+
+def hole_target_from_plane(T_B_C: np.ndarray, T_C_P: np.ndarray, hole_m: np.ndarray) -> np.ndarray:
+    """T_B_TCP for a hole at part-frame point ``hole_m``, from the plane pose (default method)."""
+    return compose(T_B_C, T_C_P, make_pose(LOOK_DOWN, hole_m))
+
+
+def hole_target_from_image_mm(T_B_C: np.ndarray, hole_mm_xy: np.ndarray, depth_m: float) -> np.ndarray:
+    """T_B_TCP for the paper's method: eq. 9 gives the hole in mm from the image centre (x right,
+    y down, i.e. the camera's own x and y); the camera is assumed normal to the plane at
+    ``depth_m``, so the tool axis is the camera axis (the bit is round: its turn does not matter)."""
+    x, y = np.asarray(hole_mm_xy, float) / 1000.0
+    return compose(T_B_C, make_pose(None, (x, y, depth_m)))
+
+
+def offset_along_tool(T_B_TCP: np.ndarray, distance_m: float) -> np.ndarray:
+    """The same tool pose moved ``distance_m`` back along its own axis (-z): the pre-approach pose."""
+    return compose(T_B_TCP, make_pose(None, (0.0, 0.0, -distance_m)))
+
+
+def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """(translation m, rotation rad) between two poses."""
+    d = invert(T_a) @ T_b
+    return float(np.linalg.norm(d[:3, 3])), float(np.linalg.norm(Rotation.from_matrix(d[:3, :3]).as_rotvec()))

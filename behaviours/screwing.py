@@ -1,0 +1,333 @@
+"""Screwing every hole: iterate the registered holes, approach, tighten, retract.
+
+The journal is the recorded state here: a hole it has as done is never screwed again, an attempt
+row is committed before the screwdriver starts and its result before ``screw`` reports, and an
+attempt interrupted mid-tightening is re-checked against the controller's last result before
+anything else happens to that hole.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import py_trees
+from py_trees.common import Access, Status
+
+from behaviours import keys
+from behaviours.context import Context
+from behaviours.device_job import DeviceJob, Step
+from behaviours.frames import flange_for, offset_along_tool, pose_distance
+from behaviours.registry import NodeParams, register
+from behaviours.results import HoleResult
+from devices.interfaces import DeviceError, JobState
+
+#: A hole whose verdict is one of these is finished for this cycle.
+FINISHED = ("ok", "nok", "operator")
+AT_POSE_M, AT_POSE_RAD = 2e-4, 2e-3  # "already there" tolerance of motion leaves
+
+
+def _results(bb) -> dict[str, HoleResult]:
+    return dict(bb.get(keys.HOLE_RESULTS)) if bb.exists(keys.HOLE_RESULTS) else {}
+
+
+def _update_result(bb, hole_id: str, **changes) -> None:
+    results = _results(bb)
+    current = results.get(hole_id) or HoleResult(hole_id)
+    for k, v in changes.items():
+        setattr(current, k, v)
+    results[hole_id] = current
+    bb.set(keys.HOLE_RESULTS, results)
+
+
+@register("for_each_hole", kind="decorator", reads=(keys.HOLE_TARGETS,),
+          writes=(keys.CURRENT_HOLE, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
+class ForEachHole(py_trees.decorators.Decorator):
+    """Runs its child once per registered hole, in the part file's order, with the hole's id in
+    /holes/current. Skips holes the journal has as finished (ok, nok, or flagged for the
+    operator), so a resumed cycle never redoes one. A child failure marks the hole NOK; then
+    ``on_failure: continue`` goes on with the next hole and ``stop`` fails the cycle."""
+
+    class Params(NodeParams):
+        on_failure: Literal["continue", "stop"] = "continue"
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, params: Params, ctx: Context):
+        super().__init__(name=name, child=child)
+        self.params, self.ctx = params, ctx
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
+        self.bb.register_key(keys.CURRENT_HOLE, access=Access.WRITE)
+        self.bb.register_key(keys.HOLE_RESULTS, access=Access.WRITE)
+        self.bb.register_key(keys.PHASE, access=Access.WRITE)
+        self._order: list[str] = []
+        self._current: str | None = None
+
+    def initialise(self) -> None:
+        targets = self.bb.get(keys.HOLE_TARGETS) if self.bb.exists(keys.HOLE_TARGETS) else {}
+        part_order = self.ctx.part.hole_ids if self.ctx.part is not None else list(targets)
+        self._order = [h for h in part_order if h in targets]
+        self._advance()
+
+    def update(self) -> Status:
+        if self._current is None:
+            return self._verdict()
+        status = self.decorated.status
+        if status == Status.RUNNING:
+            return Status.RUNNING
+        if status == Status.FAILURE:
+            if self._journal_status(self._current) not in FINISHED:
+                reason = self.decorated.feedback_message or "failed"
+                self._set_status(self._current, "nok", reason)
+            if self.params.on_failure == "stop":
+                self.feedback_message = f"hole {self._current} failed; stopping (on_failure: stop)"
+                return Status.FAILURE
+        elif status == Status.SUCCESS and self._journal_status(self._current) not in FINISHED:
+            # The child succeeded without recording the hole (a tree without `screw`): trust it.
+            self._set_status(self._current, "ok", "")
+        self._advance()
+        return Status.RUNNING if self._current is not None else self._verdict()
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _journal_status(self, hole_id: str) -> str | None:
+        return self.ctx.journal.hole_status(hole_id) if self.ctx.journal is not None else None
+
+    def _set_status(self, hole_id: str, status: str, message: str) -> None:
+        if self.ctx.journal is not None:
+            self.ctx.journal.set_hole_status(hole_id, status, message)
+        _update_result(self.bb, hole_id, result=status, message=message)
+
+    def _advance(self) -> None:
+        self._current = next((h for h in self._order if self._journal_status(h) not in FINISHED), None)
+        if self._current is not None:
+            self.bb.set(keys.CURRENT_HOLE, self._current)
+            k = self._order.index(self._current) + 1
+            self.feedback_message = f"hole {self._current} ({k} of {len(self._order)})"
+            self.bb.set(keys.PHASE, self.feedback_message)
+
+    def _verdict(self) -> Status:
+        self.bb.set(keys.PHASE, "holes done")
+        statuses = {h: self._journal_status(h) for h in self._order}
+        bad = [h for h, s in statuses.items() if s not in ("ok", None)]
+        self.feedback_message = (f"{len(self._order) - len(bad)} of {len(self._order)} holes OK"
+                                 + (f"; not OK: {', '.join(bad)}" if bad else ""))
+        return Status.SUCCESS
+
+
+class _HoleMotion(DeviceJob):
+    """Shared by approach_hole and retract: flange moves relative to the current hole's target."""
+
+    def __init__(self, name: str, params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
+        self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
+
+    def _target(self) -> np.ndarray:
+        hole = self.bb.get(keys.CURRENT_HOLE)
+        return self.bb.get(keys.HOLE_TARGETS)[hole]
+
+    def _move(self, T_B_TCP: np.ndarray) -> Step:
+        arm, T_F_TCP = self.ctx.cell.arm, self.ctx.cell.calibration.T_F_TCP.T
+        return lambda: arm.move_l(flange_for(T_B_TCP, T_F_TCP), self.params.speed, self.params.acceleration)
+
+    def _at(self, T_B_TCP: np.ndarray) -> bool:
+        actual = self.ctx.cell.arm.tcp_pose(self.ctx.cell.calibration.T_F_TCP.T)
+        dt, dr = pose_distance(actual, T_B_TCP)
+        return dt < AT_POSE_M and dr < AT_POSE_RAD
+
+
+@register("approach_hole", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), category="screwing")
+class ApproachHole(_HoleMotion):
+    """Moves the screwdriver tip to the current hole: first to ``approach_mm`` above it along the
+    hole's axis, then straight down to contact (``press_mm`` beyond the surface compresses the
+    bit's spring). After a failed attempt it always backs off and comes in again (re-approach).
+    Already done when the tip is at contact and the hole has not been tried. Refuses a hole the
+    journal has as NOK or flagged for the operator. The paper moves between holes at 50 mm/s."""
+
+    class Params(NodeParams):
+        approach_mm: float = 30.0
+        press_mm: float = 0.5
+        speed: float = 0.05
+        acceleration: float = 0.5
+
+    def steps(self) -> list[Step]:
+        hole = self.bb.get(keys.CURRENT_HOLE)
+        self._verdict = self.ctx.journal.hole_status(hole) if self.ctx.journal is not None else None
+        if self._verdict in FINISHED:
+            return []
+        target = self._target()
+        contact = offset_along_tool(target, -self.params.press_mm / 1000.0)
+        tried = self.ctx.journal.attempt_count(hole) if self.ctx.journal is not None else 0
+        if self._at(contact) and tried == 0:  # e.g. resumed while already in position
+            return []
+        pre = offset_along_tool(target, self.params.approach_mm / 1000.0)
+        return [self._move(pre), self._move(contact)]
+
+
+    def nothing_to_do(self) -> Status:
+        verdict = getattr(self, "_verdict", None)
+        if verdict in ("nok", "operator"):
+            self.feedback_message = f"hole {self.bb.get(keys.CURRENT_HOLE)} is {verdict}: not approached again"
+            return Status.FAILURE
+        return super().nothing_to_do()
+
+
+@register("retract", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), category="screwing")
+class Retract(_HoleMotion):
+    """Moves the screwdriver tip back out along the hole's axis to ``approach_mm`` above it.
+    Already done when it is there."""
+
+    class Params(NodeParams):
+        approach_mm: float = 30.0
+        speed: float = 0.05
+        acceleration: float = 0.5
+
+    def steps(self) -> list[Step]:
+        pre = offset_along_tool(self._target(), self.params.approach_mm / 1000.0)
+        return [] if self._at(pre) else [self._move(pre)]
+
+
+@register("screw", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), writes=(keys.HOLE_RESULTS,),
+          category="screwing")
+class Screw(DeviceJob):
+    """Tightens the current hole with controller ``program``. OK only when the controller says OK
+    and the final torque is inside [torque_min_nm, torque_max_nm] (when given).
+
+    Already done when the journal has the hole as OK. The attempt is journaled before the start
+    and its result before this leaf reports. An attempt left open by a crash or a halt is first
+    re-checked against the controller's last result: a newer result settles it; with none, the
+    outcome cannot be known and the hole is flagged for the operator instead of screwed again."""
+
+    class Params(NodeParams):
+        program: int
+        torque_min_nm: float | None = None
+        torque_max_nm: float | None = None
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
+        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
+        self.bb.register_key(keys.HOLE_RESULTS, access=Access.WRITE)
+        self._hole = ""
+        self._attempt_id: int | None = None
+        self._seq_before: int | None = None
+
+    # -- steps ------------------------------------------------------------------------------
+    def steps(self) -> list[Step]:
+        self._hole = self.bb.get(keys.CURRENT_HOLE)
+        journal, driver = self.ctx.journal, self.ctx.require_cell().screwdriver
+        if journal is not None:
+            if journal.hole_status(self._hole) == "ok":
+                return []
+            self._recheck_open_attempt()
+            if journal.hole_status(self._hole) in FINISHED:
+                return []
+        return [lambda: driver.select_program(self.params.program), self._start]
+
+    def _start(self):
+        driver = self.ctx.cell.screwdriver
+        last = driver.last_result()
+        self._seq_before = last.seq if last else 0
+        target = self.bb.get(keys.HOLE_TARGETS)[self._hole]
+        if self.ctx.journal is not None:  # committed before the screwdriver turns
+            self._attempt_id = self.ctx.journal.start_attempt(self._hole, self.params.program, target,
+                                                              self._seq_before)
+        return driver.start()
+
+    def _recheck_open_attempt(self) -> None:
+        journal = self.ctx.journal
+        open_attempt = journal.open_attempt(self._hole)
+        if open_attempt is None:
+            return
+        last = self.ctx.cell.screwdriver.last_result()
+        before = open_attempt.result_seq_before or 0
+        if last is not None and last.seq > before:
+            self._record(open_attempt.id, last, recovered=True)
+        else:
+            journal.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
+                                   message="interrupted; the controller has no result for it")
+            journal.set_hole_status(self._hole, "operator",
+                                    "tightening interrupted with no result: check the hole by hand")
+            _update_result(self.bb, self._hole, result="operator", attempts=journal.attempt_count(self._hole),
+                           message="interrupted tightening, outcome unknown: operator must check")
+
+    def terminate(self, new_status: Status) -> None:
+        running = self._job is not None
+        super().terminate(new_status)  # preempted: the tightening is aborted
+        if new_status == Status.INVALID and running and self._attempt_id is not None:
+            # Record what the controller made of the aborted rundown now, while we know which
+            # attempt it was; without a result the attempt stays open and is re-checked on entry.
+            try:
+                last = self.ctx.cell.screwdriver.last_result()
+            except DeviceError:
+                last = None
+            if last is not None and last.seq > (self._seq_before or 0):
+                self._record(self._attempt_id, last, recovered=True)
+            self._attempt_id = None
+
+    def nothing_to_do(self) -> Status:
+        status = self.ctx.journal.hole_status(self._hole) if self.ctx.journal is not None else "ok"
+        if status == "ok":
+            self.feedback_message = f"hole {self._hole} already OK"
+            return Status.SUCCESS
+        self.feedback_message = f"hole {self._hole} is {status}: not screwed again"
+        return Status.FAILURE
+
+    # -- outcome ----------------------------------------------------------------------------
+    def finished(self, state: JobState) -> Status:
+        result = state.result
+        ok = self._record(self._attempt_id, result)
+        if ok:
+            self.feedback_message = f"hole {self._hole} OK: {result.torque_nm:.2f} N·m, {result.angle_deg:.0f}°"
+            return Status.SUCCESS
+        return Status.FAILURE
+
+    def failed(self, state: JobState) -> None:
+        if state.result is not None:
+            self._record(self._attempt_id, state.result)
+        # Without a result (the link dropped) the attempt stays open: the next entry re-checks it.
+
+    def _record(self, attempt_id: int | None, result, recovered: bool = False) -> bool:
+        """Journal a tightening result; True when it counts as OK (controller OK and in the window)."""
+        in_window = ((self.params.torque_min_nm is None or result.torque_nm >= self.params.torque_min_nm)
+                     and (self.params.torque_max_nm is None or result.torque_nm <= self.params.torque_max_nm))
+        ok = bool(result.ok and in_window)
+        code = "TORQUE_WINDOW" if result.ok and not in_window else result.code
+        attained, misalignment = self._attained()
+        journal = self.ctx.journal
+        attempts = 1
+        if journal is not None and attempt_id is not None:
+            journal.finish_attempt(attempt_id, "ok" if ok else "nok", torque_nm=result.torque_nm,
+                                   angle_deg=result.angle_deg, code=code,
+                                   message="re-checked after an interruption" if recovered else "",
+                                   attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq)
+            if ok:
+                journal.set_hole_status(self._hole, "ok")
+            elif result.ok:
+                # The controller seated the screw but our torque window rejects it: tightening it
+                # again would be a double screw. The hole is NOK for quality control, not retried.
+                journal.set_hole_status(self._hole, "nok", f"torque {result.torque_nm:.2f} N·m outside the window")
+            attempts = journal.attempt_count(self._hole)
+        else:
+            attempts = (_results(self.bb).get(self._hole) or HoleResult(self._hole)).attempts + 1
+        _update_result(self.bb, self._hole, result="ok" if ok else "pending", attempts=attempts,
+                       torque_nm=result.torque_nm, angle_deg=result.angle_deg, code=code,
+                       misalignment_mm=misalignment, trace=tuple(result.trace))
+        if not ok:
+            self.feedback_message = f"hole {self._hole} NOK: {code} ({result.torque_nm:.2f} N·m)"
+        return ok
+
+    def _attained(self) -> tuple[np.ndarray | None, float | None]:
+        cell = self.ctx.cell
+        try:
+            attained = cell.arm.tcp_pose(cell.calibration.T_F_TCP.T)
+        except DeviceError:
+            attained = None
+        world = getattr(cell, "world", None)
+        misalignment = None
+        if world is not None and hasattr(world, "last_misalignment_mm"):
+            misalignment = world.last_misalignment_mm(self._hole)
+        return attained, misalignment

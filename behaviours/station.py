@@ -1,0 +1,214 @@
+"""Station perception (paper 4.2.1): the two side cameras' images -> the part's roll, pitch, height.
+
+Runs in parallel with navigation and docking: the cameras are on the workstation, so the pose is
+known by the time the robot arrives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import Literal
+
+import numpy as np
+import py_trees
+from py_trees.common import Access, Status
+
+from behaviours import keys
+from behaviours.compute import start_compute
+from behaviours.context import Context
+from behaviours.device_job import DeviceJob, Step
+from behaviours.registry import NodeParams, register
+from behaviours.results import StationPose
+from devices.interfaces import DeviceError, Job
+from perception.detector import DetectorError, YoloSegDetector
+from perception.station import StationEstimate, StationSettings, estimate_station_pose
+
+
+@register("capture_station", writes=(keys.STATION_FRAMES,), category="station")
+class CaptureStation(py_trees.behaviour.Behaviour):
+    """Captures one image from each station camera at once (lights on first). Already done when
+    this cycle's station frames are on the blackboard."""
+
+    class Params(NodeParams):
+        cameras: tuple[str, ...] = ("c1", "c2")
+        lights: bool = True
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name=name)
+        self.params, self.ctx = params, ctx
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.STATION_FRAMES, access=Access.WRITE)
+        self._jobs: dict[str, Job] = {}
+        self._light_job: Job | None = None
+        self._frames: dict = {}
+        self._error = ""
+
+    def initialise(self) -> None:
+        self._jobs, self._frames, self._error, self._light_job = {}, {}, "", None
+        if self.bb.exists(keys.STATION_FRAMES):
+            return
+        ws = self.ctx.require_cell().workstation
+        try:
+            if self.params.lights and not ws.lights_on():
+                self._light_job = ws.set_lights(True)
+            else:
+                self._start_captures()
+        except DeviceError as exc:
+            self._error = str(exc)
+
+    def update(self) -> Status:
+        if self._error:
+            self.feedback_message = self._error
+            return Status.FAILURE
+        if self.bb.exists(keys.STATION_FRAMES) and not self._jobs and self._light_job is None:
+            self.feedback_message = "already captured"
+            return Status.SUCCESS
+        try:
+            if self._light_job is not None:
+                state = self._light_job.poll()
+                if state.status == "running":
+                    self.feedback_message = "lights on"
+                    return Status.RUNNING
+                if state.status != "succeeded":
+                    self.feedback_message = f"station lights: {state.message}"
+                    return Status.FAILURE
+                self._light_job = None
+                self._start_captures()
+            for cam, job in list(self._jobs.items()):
+                state = job.poll()
+                if state.status == "succeeded":
+                    self._frames[cam] = state.result
+                    del self._jobs[cam]
+                elif state.status != "running":
+                    self.feedback_message = f"station camera {cam}: {state.message}"
+                    return Status.FAILURE
+        except DeviceError as exc:
+            self.feedback_message = str(exc)
+            return Status.FAILURE
+        if self._jobs:
+            self.feedback_message = f"capturing {', '.join(self._jobs)}"
+            return Status.RUNNING
+        self.bb.set(keys.STATION_FRAMES, dict(self._frames))
+        self.feedback_message = f"captured {', '.join(self._frames)}"
+        return Status.SUCCESS
+
+    def terminate(self, new_status: Status) -> None:
+        jobs, self._jobs = self._jobs, {}
+        light, self._light_job = self._light_job, None
+        if new_status == Status.INVALID:
+            for job in [*jobs.values(), *([light] if light else [])]:
+                with contextlib.suppress(DeviceError):  # a camera that cannot answer has nothing moving
+                    job.cancel()
+
+    def _start_captures(self) -> None:
+        cams = self.ctx.cell.workstation.cameras
+        for cam in self.params.cameras:
+            if cam not in cams:
+                raise DeviceError("workstation", "no_camera", f"no station camera {cam!r} (has {', '.join(cams)})")
+            self._jobs[cam] = cams[cam].capture()
+
+
+def combine(estimates: dict[str, StationEstimate], cameras: dict, part, method: str) -> StationPose:
+    """Per-camera tilts and heights -> the part's roll, pitch and top-face centre height.
+
+    Each camera's calibrated tilt (eq. 10) is the angle it ``measures``. The paper's height is the
+    mean of the cameras' edge heights; the default corrects each for where its edge lies: a camera
+    on the part's +x side sees the top edge at x = +L/2, lowered by L/2 sin(pitch); one on the +y
+    side sees y = +W/2, raised by W/2 sin(roll).
+    """
+    roll = pitch = 0.0
+    heights, per_camera = [], {}
+    for cam, est in estimates.items():
+        spec = cameras[cam]
+        angle = est.theta_cal_deg
+        if spec.measures == "roll":
+            roll = angle
+        else:
+            pitch = angle
+        per_camera[cam] = {"tilt_deg": est.tilt_deg, "theta_cal_deg": angle, "height_mm": est.height_mm,
+                           "edge_points": int(len(est.edge_points)), "label": est.label}
+    for cam, est in estimates.items():
+        h = est.height_mm
+        if method == "default":
+            eye = np.asarray(cameras[cam].eye, float)
+            if cameras[cam].measures == "roll":  # on the x axis: sees the x = +-L/2 edge
+                h += math.copysign(part.body.length_mm / 2, eye[0]) * math.sin(math.radians(pitch))
+            else:  # on the y axis: sees the y = +-W/2 edge
+                h -= math.copysign(part.body.width_mm / 2, eye[1]) * math.sin(math.radians(roll))
+        heights.append(h)
+    labels = sorted({est.label for est in estimates.values()})
+    return StationPose(roll, pitch, float(np.mean(heights)), ",".join(labels), per_camera)
+
+
+@register("estimate_station_pose", reads=(keys.STATION_FRAMES,), writes=(keys.STATION_ESTIMATES, keys.STATION_POSE),
+          category="station")
+class EstimateStationPose(DeviceJob):
+    """Algorithm 1 on each station image: segment the part (the part file's ONNX detector, or the
+    classical segmenter), fit its top edge, apply the camera's calibration (delta_cal, k1, k2,
+    y_ref). Fails when a camera finds no part or the class label is not the variant's part.
+    ``method``: paper or default; ``auto`` takes the tree's ``method`` parameter, else the part
+    file's. Already done when this cycle's pose is on the blackboard."""
+
+    class Params(NodeParams):
+        method: Literal["auto", "paper", "default"] = "auto"
+
+    def __init__(self, name: str, params: Params, ctx: Context):
+        super().__init__(name, ctx)
+        self.params = params
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.STATION_FRAMES, access=Access.READ)
+        self.bb.register_key(keys.STATION_ESTIMATES, access=Access.WRITE)
+        self.bb.register_key(keys.STATION_POSE, access=Access.WRITE)
+        self._detector: YoloSegDetector | None = None
+
+    def setup(self, **kwargs) -> None:
+        path = self.ctx.part.detector_path() if self.ctx.part is not None else None
+        if path is not None:
+            try:
+                self._detector = YoloSegDetector(path, threads=1)
+            except DetectorError as exc:
+                raise RuntimeError(f"{self.name}: {exc}") from exc
+
+    def steps(self) -> list[Step]:
+        if self.bb.exists(keys.STATION_POSE):
+            return []
+        frames = self.bb.get(keys.STATION_FRAMES)
+        return [lambda: start_compute(self.ctx, "station pose", self._estimate, frames)]
+
+    def _estimate(self, frames: dict) -> tuple[dict, StationPose | None, str]:
+        method = resolve_method(self.params.method, self.ctx)
+        cal = self.ctx.cell.calibration
+        part = self.ctx.part
+        estimates = {}
+        for cam, frame in frames.items():
+            spec = cal.stations[cam]
+            settings = StationSettings(delta_cal_deg=spec.delta_cal_deg, k1=spec.k1, k2=spec.k2, y_ref=spec.y_ref_px)
+            est = estimate_station_pose(frame.image, self._detector, settings, method, label=part.label)
+            estimates[cam] = est
+            if est.status != "ok":
+                return estimates, None, f"camera {cam}: {est.message}"
+            if est.label != part.label:
+                return estimates, None, f"camera {cam} sees a {est.label!r}, but the variant's part is {part.label!r}"
+        return estimates, combine(estimates, cal.stations, part, method), ""
+
+    def finished(self, state) -> Status:
+        estimates, pose, problem = state.result
+        self.bb.set(keys.STATION_ESTIMATES, estimates)
+        if pose is None:
+            self.feedback_message = problem
+            return Status.FAILURE
+        self.bb.set(keys.STATION_POSE, pose)
+        self.feedback_message = (f"{pose.label}: roll {pose.roll_deg:+.3f}°, pitch {pose.pitch_deg:+.3f}°, "
+                                 f"height {pose.height_mm:.2f} mm")
+        return Status.SUCCESS
+
+
+def resolve_method(param: str, ctx: Context) -> str:
+    """A leaf's perception method: its own parameter, else the tree's `method`, else the part file's."""
+    if param != "auto":
+        return param
+    tree_method = ctx.settings.get("method")
+    if tree_method in ("paper", "default"):
+        return tree_method
+    return ctx.part.perception.method if ctx.part is not None else "default"

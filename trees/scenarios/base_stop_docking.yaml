@@ -1,0 +1,6 @@
+# A person walks into the base's scanner field 1 s into the first 'docking' phase and leaves 4 s
+# later: all motion halts in the same tick and the cycle resumes after clearance.
+name: base_stop_docking
+description: base scanner stop during docking, clear after 4 s
+faults:
+  - {kind: base_safety_stop, at: {phase: docking, occurrence: 1, delay_s: 0.5}, clear_after_s: 4.0}

@@ -1,0 +1,6 @@
+# Hole 3 will not take a screw (five NOKs, more than the tree's three attempts): it is recorded
+# NOK and the cycle goes on with the other holes (on_failure: continue), then reports it.
+name: nok_hole_fails
+description: hole 3 always NOK; recorded NOK, the rest screwed
+faults:
+  - {kind: nok, hole: "3", attempts: 5, code: TORQUE_LOW}
