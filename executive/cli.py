@@ -173,6 +173,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{session.variant.variant}: {result.outcome} after {result.time_s:.2f} s {report['clock']} time, "
               f"{result.ticks} ticks ({result.wall_s:.2f} s wall) — {result.message}")
         print(f"journal: {session.journal.path}")
+        if tracer is not None and tracer.sink.rrd is not None:
+            print(f"recording: {tracer.sink.rrd} (open with: rerun {tracer.sink.rrd})")
     if result.outcome == "interrupted":
         _err(f"screwdrive: {result.message}; running behaviours were stopped")
     return result.exit_code
