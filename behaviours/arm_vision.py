@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.compute import start_compute
@@ -25,7 +25,7 @@ from behaviours.frames import (
     part_in_ws,
     pose_distance,
 )
-from behaviours.registry import NodeParams, register
+from behaviours.registry import NodeParams, attach_ports, register
 from behaviours.station import resolve_method
 from perception.geometry import compose, invert
 from perception.holes import HoleDetections, detect_holes
@@ -59,10 +59,7 @@ class AlignArm(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.STATION_POSE, access=Access.READ)
-        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
-        self.bb.register_key(keys.ARM_VIEW_POSE, access=Access.WRITE)
+        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -86,9 +83,7 @@ class CaptureArmImage(DeviceJob):
 
     def __init__(self, name: str, params: NodeParams, ctx: Context):
         super().__init__(name, ctx)
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
-        self.bb.register_key(keys.ARM_FRAME, access=Access.WRITE)
+        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -119,10 +114,7 @@ class DetectHoles(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        for key, access in ((keys.ARM_FRAME, Access.READ), (keys.HOLE_TARGETS, Access.READ),
-                            (keys.HOLE_DETECTIONS, Access.WRITE)):
-            self.bb.register_key(key, access=access)
+        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -161,11 +153,7 @@ class RegisterHoles(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        for key, access in ((keys.HOLE_DETECTIONS, Access.READ), (keys.ARM_FRAME, Access.READ),
-                            (keys.STATION_POSE, Access.READ), (keys.ARM_VIEW_POSE, Access.READ),
-                            (keys.HOLE_REGISTRATION, Access.WRITE), (keys.HOLE_TARGETS, Access.WRITE)):
-            self.bb.register_key(key, access=access)
+        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):

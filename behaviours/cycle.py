@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.context import Context
 from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, register
+from behaviours.registry import NodeParams, attach_ports, register
 
 
-@register("finish", reads=(keys.HOLE_RESULTS, keys.HOLE_TARGETS), category="cycle")
+@register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
 class Finish(DeviceJob):
     """Parks the arm at the cell's home joints, undocks if asked, and succeeds only when every
     hole of the part is OK in the journal (otherwise FAILURE naming the holes that are not).
@@ -26,8 +26,7 @@ class Finish(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.HOLE_RESULTS, access=Access.READ)
+        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         cell = self.ctx.require_cell()

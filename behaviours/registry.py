@@ -85,6 +85,22 @@ def register(name: str, *, kind: NodeKind = "leaf", reads: Iterable[str] = (), w
     return annotate
 
 
+def attach_ports(behaviour: Any) -> Any:
+    """A blackboard client with exactly the access the node declares (its ports): READ for each
+    key in ``reads``, WRITE for each in ``writes``. py_trees then refuses any other access, so a
+    node cannot use a key that ``screwdrive nodes`` does not show."""
+    from py_trees.common import Access
+
+    spec: NodeSpec = type(behaviour).NODE_SPEC
+    client = behaviour.attach_blackboard_client(name=behaviour.name)
+    for key in spec.reads:
+        if key not in spec.writes:
+            client.register_key(key, access=Access.READ)
+    for key in spec.writes:
+        client.register_key(key, access=Access.WRITE)
+    return client
+
+
 class Registry:
     """The node types a loader accepts, by YAML name."""
 

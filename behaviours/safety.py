@@ -16,11 +16,11 @@ from __future__ import annotations
 from typing import Literal
 
 import py_trees
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.context import Context
-from behaviours.registry import NodeParams, register
+from behaviours.registry import NodeParams, attach_ports, register
 from behaviours.results import SafetyEvent
 from devices.interfaces import DeviceError
 
@@ -47,7 +47,7 @@ def read_stops(cell) -> dict[str, str]:
     return stops
 
 
-@register("safety_stopped", reads=(keys.SAFETY_EVENTS,),
+@register("safety_stopped",
           writes=(keys.SAFETY_STOPPED, keys.SAFETY_SOURCE, keys.SAFETY_EVENTS), category="safety")
 class SafetyStopped(py_trees.behaviour.Behaviour):
     """Condition: SUCCESS while any safety stop is active (base scanner field, base or arm
@@ -57,9 +57,7 @@ class SafetyStopped(py_trees.behaviour.Behaviour):
     def __init__(self, name: str, params: NodeParams, ctx: Context):
         super().__init__(name=name)
         self.ctx = ctx
-        self.bb = self.attach_blackboard_client(name=name)
-        for key in (keys.SAFETY_STOPPED, keys.SAFETY_SOURCE, keys.SAFETY_EVENTS):
-            self.bb.register_key(key, access=Access.WRITE)
+        self.bb = attach_ports(self)
 
     def update(self) -> Status:
         stops = read_stops(self.ctx.require_cell())
@@ -83,7 +81,7 @@ class SafetyStopped(py_trees.behaviour.Behaviour):
         return Status.FAILURE
 
 
-@register("halt_motion", reads=(keys.SAFETY_EVENTS,), writes=(keys.SAFETY_EVENTS,), category="safety")
+@register("halt_motion", writes=(keys.SAFETY_EVENTS,), category="safety")
 class HaltMotion(py_trees.behaviour.Behaviour):
     """Stops every moving device now: base motion paused, arm stopL, tightening aborted.
     Idempotent (repeated every tick of a stop); always SUCCESS — a device that cannot be reached
@@ -92,8 +90,7 @@ class HaltMotion(py_trees.behaviour.Behaviour):
     def __init__(self, name: str, params: NodeParams, ctx: Context):
         super().__init__(name=name)
         self.ctx = ctx
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.SAFETY_EVENTS, access=Access.WRITE)
+        self.bb = attach_ports(self)
 
     def update(self) -> Status:
         cell = self.ctx.require_cell()

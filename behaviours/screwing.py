@@ -12,13 +12,13 @@ from typing import Literal
 
 import numpy as np
 import py_trees
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.context import Context
 from behaviours.device_job import DeviceJob, Step
 from behaviours.frames import flange_for, offset_along_tool, pose_distance
-from behaviours.registry import NodeParams, register
+from behaviours.registry import NodeParams, attach_ports, register
 from behaviours.results import HoleResult
 from devices.interfaces import DeviceError, JobState
 
@@ -54,11 +54,7 @@ class ForEachHole(py_trees.decorators.Decorator):
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, params: Params, ctx: Context):
         super().__init__(name=name, child=child)
         self.params, self.ctx = params, ctx
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
-        self.bb.register_key(keys.CURRENT_HOLE, access=Access.WRITE)
-        self.bb.register_key(keys.HOLE_RESULTS, access=Access.WRITE)
-        self.bb.register_key(keys.PHASE, access=Access.WRITE)
+        self.bb = attach_ports(self)
         self._order: list[str] = []
         self._current: str | None = None
 
@@ -119,9 +115,7 @@ class _HoleMotion(DeviceJob):
     def __init__(self, name: str, params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
-        self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
+        self.bb = attach_ports(self)
 
     def _target(self) -> np.ndarray:
         hole = self.bb.get(keys.CURRENT_HOLE)
@@ -207,10 +201,7 @@ class Screw(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
-        self.bb.register_key(keys.HOLE_TARGETS, access=Access.READ)
-        self.bb.register_key(keys.HOLE_RESULTS, access=Access.WRITE)
+        self.bb = attach_ports(self)
         self._hole = ""
         self._attempt_id: int | None = None
         self._seq_before: int | None = None
@@ -248,9 +239,9 @@ class Screw(DeviceJob):
             self._record(open_attempt.id, last, recovered=True)
         else:
             journal.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
-                                   message="interrupted; the controller has no result for it")
-            journal.set_hole_status(self._hole, "operator",
-                                    "tightening interrupted with no result: check the hole by hand")
+                                   message="interrupted; the controller has no result for it",
+                                   hole_status="operator",  # one transaction: the flag cannot be lost
+                                   hole_message="tightening interrupted with no result: check the hole by hand")
             _update_result(self.bb, self._hole, result="operator", attempts=journal.attempt_count(self._hole),
                            message="interrupted tightening, outcome unknown: operator must check")
 
@@ -300,16 +291,18 @@ class Screw(DeviceJob):
         journal = self.ctx.journal
         attempts = 1
         if journal is not None and attempt_id is not None:
+            # The verdict goes in the attempt's own transaction (issue 9: a crash between two commits
+            # left a seated screw without its verdict, and the hole was screwed again on resume).
+            # A seated screw outside our torque window is NOK for quality control, never retried:
+            # tightening it again would be a double screw.
+            verdict = "ok" if ok else ("nok" if result.ok else None)
             journal.finish_attempt(attempt_id, "ok" if ok else "nok", torque_nm=result.torque_nm,
                                    angle_deg=result.angle_deg, code=code,
                                    message="re-checked after an interruption" if recovered else "",
-                                   attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq)
-            if ok:
-                journal.set_hole_status(self._hole, "ok")
-            elif result.ok:
-                # The controller seated the screw but our torque window rejects it: tightening it
-                # again would be a double screw. The hole is NOK for quality control, not retried.
-                journal.set_hole_status(self._hole, "nok", f"torque {result.torque_nm:.2f} N·m outside the window")
+                                   attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq,
+                                   hole_status=verdict,
+                                   hole_message="" if ok or verdict is None else
+                                   f"torque {result.torque_nm:.2f} N·m outside the window")
             attempts = journal.attempt_count(self._hole)
         else:
             attempts = (_results(self.bb).get(self._hole) or HoleResult(self._hole)).attempts + 1

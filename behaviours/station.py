@@ -12,13 +12,13 @@ from typing import Literal
 
 import numpy as np
 import py_trees
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import keys
 from behaviours.compute import start_compute
 from behaviours.context import Context
 from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, register
+from behaviours.registry import NodeParams, attach_ports, register
 from behaviours.results import StationPose
 from devices.interfaces import DeviceError, Job
 from perception.detector import DetectorError, YoloSegDetector
@@ -37,8 +37,7 @@ class CaptureStation(py_trees.behaviour.Behaviour):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name=name)
         self.params, self.ctx = params, ctx
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.STATION_FRAMES, access=Access.WRITE)
+        self.bb = attach_ports(self)
         self._jobs: dict[str, Job] = {}
         self._light_job: Job | None = None
         self._frames: dict = {}
@@ -141,14 +140,15 @@ def combine(estimates: dict[str, StationEstimate], cameras: dict, part, method: 
     return StationPose(roll, pitch, float(np.mean(heights)), ",".join(labels), per_camera)
 
 
-@register("estimate_station_pose", reads=(keys.STATION_FRAMES,), writes=(keys.STATION_ESTIMATES, keys.STATION_POSE),
+@register("estimate_station_pose", writes=(keys.STATION_FRAMES, keys.STATION_ESTIMATES, keys.STATION_POSE),
           category="station")
 class EstimateStationPose(DeviceJob):
     """Algorithm 1 on each station image: segment the part (the part file's ONNX detector, or the
     classical segmenter), fit its top edge, apply the camera's calibration (delta_cal, k1, k2,
     y_ref). Fails when a camera finds no part or the class label is not the variant's part.
     ``method``: paper or default; ``auto`` takes the tree's ``method`` parameter, else the part
-    file's. Already done when this cycle's pose is on the blackboard."""
+    file's. Already done when this cycle's pose is on the blackboard. On failure it drops the
+    frames, so a retry captures new ones."""
 
     class Params(NodeParams):
         method: Literal["auto", "paper", "default"] = "auto"
@@ -156,10 +156,7 @@ class EstimateStationPose(DeviceJob):
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, ctx)
         self.params = params
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key(keys.STATION_FRAMES, access=Access.READ)
-        self.bb.register_key(keys.STATION_ESTIMATES, access=Access.WRITE)
-        self.bb.register_key(keys.STATION_POSE, access=Access.WRITE)
+        self.bb = attach_ports(self)
         self._detector: YoloSegDetector | None = None
 
     def setup(self, **kwargs) -> None:
@@ -197,6 +194,7 @@ class EstimateStationPose(DeviceJob):
         self.bb.set(keys.STATION_ESTIMATES, estimates)
         if pose is None:
             self.feedback_message = problem
+            self.bb.unset(keys.STATION_FRAMES)  # a retry takes new images instead of the same ones
             return Status.FAILURE
         self.bb.set(keys.STATION_POSE, pose)
         self.feedback_message = (f"{pose.label}: roll {pose.roll_deg:+.3f}°, pitch {pose.pitch_deg:+.3f}°, "

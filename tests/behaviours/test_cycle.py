@@ -1,4 +1,7 @@
-"""The whole screwdriving cycle on the twin, over virtual time (issue 5's "done when")."""
+"""The whole screwdriving cycle on the twin, over virtual time (issue 5's "done when").
+
+Written with the integrators' harness (issue 11): the ``screwdrive`` fixture of
+``executive.pytest_plugin`` and ``executive.assertions``, so the harness runs on every test run."""
 
 from __future__ import annotations
 
@@ -8,63 +11,76 @@ import py_trees
 import pytest
 
 from behaviours import keys
+from executive.assertions import (
+    assert_all_holes_ok,
+    assert_hole_nok,
+    assert_hole_ok,
+    assert_no_double_screw,
+    assert_no_motion_during_stop,
+    assert_reached,
+    assert_resumed_after_clearance,
+    assert_status,
+)
 from executive.harness import run_tree
 from executive.journal import JournalError
 
 
 @pytest.mark.parametrize("variant", ["assembly_object_1", "assembly_object_2"])
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_every_hole_ok_on_the_default_profile(variant, seed):
-    r = run_tree(variant, seed=seed)
-    assert r.ok, r.explain()
-    assert all(h["result"] == "ok" and h["attempts"] == 1 for h in r.holes.values()), r.explain()
-    assert r.summary["double_screws"] == 0
+def test_every_hole_ok_on_the_default_profile(screwdrive, variant, seed):
+    r = screwdrive.run(variant, seed=seed)
+    assert_status(r, "success")
+    assert_all_holes_ok(r)
+    for hole in r.holes:
+        assert_hole_ok(r, hole, attempts=1)
     # the twin's truth agrees: every hole holds exactly one screw, each within its allowance
+    assert_no_double_screw(r)
     assert r.world.screwed == set(r.holes)
-    allowance = {h.id: h.max_misalignment_mm for h in r.world.part.holes}
-    assert all(h["misalignment_mm"] <= allowance[h["id"]] for h in r.holes.values())
 
 
 @pytest.mark.parametrize("scenario", ["base_stop_navigating", "base_stop_docking", "base_stop_capturing",
                                       "base_stop_arm_moving", "base_stop_tightening", "protective_stop_screwing",
                                       "arm_stop_tightening"])
-def test_safety_stop_in_each_phase_halts_at_once_and_resumes(scenario):
-    r = run_tree("assembly_object_1", scenario=f"scenarios/{scenario}")
-    assert r.ok, r.explain()
+def test_safety_stop_in_each_phase_halts_at_once_and_resumes(screwdrive, scenario):
+    r = screwdrive.run("assembly_object_1", scenario=f"scenarios/{scenario}")
+    assert_status(r, "success")
     (stop,) = r.safety_stops
-    assert stop["ticks_to_halt"] is not None and stop["ticks_to_halt"] <= 1
-    assert stop["cleared_at"] is not None
-    stats = r.world.stats
-    assert stats.motion_commands_during_stop == 0 and stats.screws_started_during_stop == 0
-    assert stats.double_screws == 0 and r.world.screwed == set(r.holes)
+    assert stop["ticks_to_halt"] is not None
+    assert_no_motion_during_stop(r, max_ticks_to_halt=1)  # also: no motion command, no tightening started
+    assert_resumed_after_clearance(r, stops=1)  # cleared_at is set and the cycle finished after it
+    assert_no_double_screw(r)
+    assert r.world.screwed == set(r.holes)
+    assert_reached(r, "Cell/Safety hold/Halt all motion")
 
 
-def test_stop_mid_tightening_rechecks_and_retries_without_double_screw():
-    r = run_tree("assembly_object_1", scenario="scenarios/arm_stop_tightening")
-    assert r.ok, r.explain()
+def test_stop_mid_tightening_rechecks_and_retries_without_double_screw(screwdrive):
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/arm_stop_tightening")
+    assert_status(r, "success")
     interrupted = [h for h in r.holes.values() if h["attempts"] == 2]
-    assert len(interrupted) == 1
+    assert len(interrupted) == 1, r.explain()
     attempts = r.world.attempts
-    assert [a.code for a in attempts].count("ABORTED") == 1 and r.world.stats.double_screws == 0
+    assert [a.code for a in attempts].count("ABORTED") == 1
+    assert_no_double_screw(r)
 
 
-def test_operator_policy_waits_for_an_acknowledgement():
+def test_operator_policy_waits_for_an_acknowledgement(screwdrive):
     # protective_stop_screwing acknowledges 8.2 s after the stop, though the cause clears after 5 s
-    r = run_tree("assembly_object_1", scenario="scenarios/protective_stop_screwing")
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/protective_stop_screwing")
     (stop,) = r.safety_stops
     assert stop["cleared_at"] - stop["started_at"] >= 8.0
-    auto = run_tree("assembly_object_1", scenario="scenarios/protective_stop_screwing", overrides={"arm_ack": "auto"})
+    auto = screwdrive.run("assembly_object_1", scenario="scenarios/protective_stop_screwing", set={"arm_ack": "auto"})
     (stop_auto,) = auto.safety_stops
-    assert auto.ok and stop_auto["cleared_at"] - stop_auto["started_at"] < 6.0
+    assert_status(auto, "success")
+    assert stop_auto["cleared_at"] - stop_auto["started_at"] < 6.0
 
 
-def test_nok_recovered_by_retry():
-    r = run_tree("assembly_object_1", scenario="scenarios/nok_retry")
-    assert r.ok, r.explain()
-    assert r.holes["3"]["attempts"] == 2 and r.holes["3"]["result"] == "ok"
+def test_nok_recovered_by_retry(screwdrive):
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/nok_retry")
+    assert_status(r, "success")
+    assert_hole_ok(r, "3", attempts=2)
 
 
-def test_hole_hidden_by_glare_is_reimaged():
+def test_hole_hidden_by_glare_is_reimaged(screwdrive):
     captures = []
 
     def hook(session, runner):
@@ -74,21 +90,22 @@ def test_hole_hidden_by_glare_is_reimaged():
                 captures.append(frame.seq)
         runner.post_tick.append(count)
 
-    r = run_tree("assembly_object_1", scenario="scenarios/glare_reimage", session_hook=hook)
-    assert r.ok, r.explain()
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/glare_reimage", session_hook=hook)
+    assert_status(r, "success")
     assert len(captures) == 2  # the first image hid hole 6 and was refused
 
 
-def test_hole_that_keeps_failing_is_recorded_nok_and_the_cycle_goes_on():
-    r = run_tree("assembly_object_1", scenario="scenarios/nok_hole_fails")
-    assert r.status == "failure" and "3 (nok)" in r.run.message
-    assert r.holes["3"] == {**r.holes["3"], "result": "nok", "attempts": 3}
-    assert all(h["result"] == "ok" for k, h in r.holes.items() if k != "3")
+def test_hole_that_keeps_failing_is_recorded_nok_and_the_cycle_goes_on(screwdrive):
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/nok_hole_fails")
+    assert_status(r, "failure")
+    assert "3 (nok)" in r.run.message
+    assert_hole_nok(r, "3", attempts=3)
+    assert_all_holes_ok(r, [k for k in r.holes if k != "3"])
 
 
-def test_on_failure_stop_ends_the_cycle_at_the_failed_hole():
-    r = run_tree("assembly_object_1", scenario="scenarios/nok_hole_fails", overrides={"on_failure": "stop"})
-    assert r.status == "failure"
+def test_on_failure_stop_ends_the_cycle_at_the_failed_hole(screwdrive):
+    r = screwdrive.run("assembly_object_1", scenario="scenarios/nok_hole_fails", set={"on_failure": "stop"})
+    assert_status(r, "failure")
     assert [h["result"] for h in r.holes.values()] == ["ok", "ok", "nok", "pending", "pending", "pending",
                                                        "pending", "pending"]
 
@@ -134,11 +151,11 @@ def test_resume_refuses_another_variants_journal_and_a_corrupt_one(tmp_path):
         run_tree("assembly_object_1", journal=bad, resume=True)
 
 
-def test_station_pose_runs_in_parallel_with_driving():
-    r = run_tree("assembly_object_1", max_time_s=2.0)  # two seconds in: still driving
-    assert r.status == "time_limit"
-    assert any(p.endswith("Estimate tilt and height") for p in r.reached)
-    assert any(p.endswith("Navigate to the station") for p in r.reached)
+def test_station_pose_runs_in_parallel_with_driving(screwdrive):
+    r = screwdrive.run("assembly_object_1", max_time_s=2.0)  # two seconds in: still driving
+    assert_status(r, "time_limit")
+    assert_reached(r, "Estimate tilt and height")
+    assert_reached(r, "Navigate to the station")
 
 
 def test_paper_method_runs_the_papers_algorithms():
