@@ -53,10 +53,15 @@ def test_holes_ambiguous_without_prior(arm_png, capsys):
 
 
 def test_station_json_contract(tmp_path, capsys):
+    # A synthetic box, not a twin frame: use the classical segmenter (the shipped ONNX model is
+    # trained on the twin's 1920x1080 station views and is tested on those in tests/labeling).
+    part = tmp_path / "part.yaml"
+    lines = Path(PART).read_text().splitlines()
+    part.write_text("\n".join(line for line in lines if "detector:" not in line))
     img, _, _, _ = station_box(960, 540, 1.2, 250.0, np.random.default_rng(1), clutter=0)
     p = tmp_path / "st.png"
     cv2.imwrite(str(p), img)
-    rc, out, _ = _run(["perceive", "station", str(p), "--part", PART, "--json",
+    rc, out, _ = _run(["perceive", "station", str(p), "--part", str(part), "--json",
                        "--save-overlay", str(tmp_path / "o.png")], capsys)
     d = json.loads(out)
     assert rc == 0 and d["status"] == "ok"

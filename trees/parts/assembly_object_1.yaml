@@ -20,3 +20,4 @@ holes:
   - {id: "8", x_mm: -60, y_mm: 35, screw: M4, fit: coarse, chamfer_mm: 5.1}
 perception:
   method: default
+  detector: ../models/station_seg.onnx

@@ -19,3 +19,4 @@ holes:
   - {id: "6", x_mm: -15, y_mm: 0, z_mm: -15, screw: M3, fit: medium, chamfer_mm: 4.0}
 perception:
   method: default
+  detector: ../models/station_seg.onnx
