@@ -11,6 +11,10 @@ null). Phases are detected from what the sim devices are doing, not from what th
 - ``capturing``: a camera exposure is in progress.
 
 ``occurrence`` counts the starts of that phase (1 = the first time it starts).
+
+``expect:`` (optional) says what a correct tree does under the scenario; ``screwdrive test`` and
+``executive.assertions.check`` compare a run with it. Without it a run must succeed with every
+hole OK (and, always, no double screw and no motion during a stop). The twin itself ignores it.
 """
 
 from __future__ import annotations
@@ -105,6 +109,46 @@ class DockingOverride:
 
 
 @dataclass(frozen=True)
+class Expectation:
+    """What a correct tree does under a scenario (checked by ``executive.assertions.check``).
+
+    ``holes_ok: all`` means every hole not named in ``nok``; a list names the holes that must be OK.
+    ``nok`` maps a hole to the attempts after which it must be recorded NOK; ``attempts`` maps a
+    hole to the exact number of tightenings it took (whatever its result), ``max_attempts`` bounds
+    every hole's. No double screw and no
+    motion during a stop are always checked; ``resumed`` (default: when the run should succeed)
+    requires every safety stop to be cleared and the cycle to finish after it.
+    """
+
+    status: Literal["success", "failure", "time_limit"] = "success"
+    holes_ok: Literal["all"] | list[str] = "all"
+    nok: dict[str, int] = field(default_factory=dict)
+    attempts: dict[str, int] = field(default_factory=dict)
+    max_attempts: int | None = None  # no hole took more tightenings than this
+    safety_stops: int | None = None  # exact number of safety stops the tree saw
+    resumed: bool | None = None
+    max_ticks_to_halt: int = 1
+    max_time_s: float | None = None  # virtual seconds
+    reached: list[str] = field(default_factory=list)  # node names or paths ("Cell/Cycle/Every hole")
+    not_reached: list[str] = field(default_factory=list)
+    message: str | None = None  # a substring of the run's final message
+
+    def __post_init__(self) -> None:
+        if any(n < 1 for n in self.nok.values()) or any(n < 0 for n in self.attempts.values()):
+            raise ValueError("nok attempts count from 1, attempts from 0")
+        if isinstance(self.holes_ok, list) and set(self.holes_ok) & set(self.nok):
+            raise ValueError(f"holes {sorted(set(self.holes_ok) & set(self.nok))} are both in holes_ok and nok")
+        if self.max_time_s is not None and self.max_time_s <= 0:
+            raise ValueError("max_time_s must be > 0")
+        if self.safety_stops is not None and self.safety_stops < 0:
+            raise ValueError("safety_stops must be >= 0")
+        if self.max_attempts is not None and self.max_attempts < 1:
+            raise ValueError("max_attempts must be >= 1")
+        if self.max_ticks_to_halt < 0:
+            raise ValueError("max_ticks_to_halt must be >= 0")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = "nominal"
     description: str = ""
@@ -115,6 +159,7 @@ class Scenario:
     screwed_holes: list[str] = field(default_factory=list)  # holes that already hold a screw
     noise: dict[str, Any] = field(default_factory=dict)  # partial noise-profile override
     faults: list[Fault] = field(default_factory=list)
+    expect: Expectation = field(default_factory=Expectation)  # what a correct tree does (default: succeed)
     source: str = ""
 
 

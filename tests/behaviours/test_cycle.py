@@ -165,3 +165,20 @@ def test_paper_method_runs_the_papers_algorithms():
     reg = py_trees.blackboard.Blackboard.storage[keys.HOLE_REGISTRATION]
     assert reg.method == "paper" and reg.holes_mm is not None
     assert r.status in ("success", "failure")  # measured, not required: see the README's benchmarks
+
+
+def test_resume_with_every_hole_already_finished_screws_nothing(tmp_path):
+    """Bug found by the crash torture: killed after the last hole's verdict but before the cycle
+    ended, the resumed run crashed: for_each_hole ticked its child with no hole left to do."""
+    from devices.clock import VirtualClock
+    from executive.journal import Journal
+
+    path = tmp_path / "j.sqlite"
+    jr = Journal(path, VirtualClock())
+    jr.begin_cycle("assembly_object_1")
+    for hole in map(str, range(1, 9)):
+        jr.set_hole_status(hole, "ok")
+    jr.close()
+    r = run_tree("assembly_object_1", journal=path, resume=True)
+    assert r.ok, r.explain()
+    assert r.world.stats.tightenings == 0 and all(h["attempts"] == 0 for h in r.holes.values())

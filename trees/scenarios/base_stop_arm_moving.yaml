@@ -4,3 +4,4 @@ name: base_stop_arm_moving
 description: base scanner stop during arm_moving, clear after 4 s
 faults:
   - {kind: base_safety_stop, at: {phase: arm_moving, occurrence: 1, delay_s: 0.5}, clear_after_s: 4.0}
+expect: {safety_stops: 1, reached: [Halt all motion]}

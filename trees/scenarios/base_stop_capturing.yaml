@@ -4,3 +4,4 @@ name: base_stop_capturing
 description: base scanner stop during capturing, clear after 4 s
 faults:
   - {kind: base_safety_stop, at: {phase: capturing, occurrence: 1, delay_s: 0.5}, clear_after_s: 4.0}
+expect: {safety_stops: 1, reached: [Halt all motion]}

@@ -4,3 +4,4 @@ name: base_stop_docking
 description: base scanner stop during docking, clear after 4 s
 faults:
   - {kind: base_safety_stop, at: {phase: docking, occurrence: 1, delay_s: 0.5}, clear_after_s: 4.0}
+expect: {safety_stops: 1, reached: [Halt all motion]}

@@ -12,3 +12,7 @@ faults:
   - {kind: extra_blob, x_mm: 0.0, y_mm: 10.0}
   - {kind: device_slow, device: arm, factor: 1.5}
   - {kind: device_drop, device: workstation, at: {time: 2.0}, clear_after_s: 3.0}
+# The glare never clears, so hole 6 is never seen: registration refuses to guess (every image),
+# the cycle stops before screwing anything and says why.
+expect: {status: failure, holes_ok: [], message: "hole(s) 6 not seen", reached: [Register to CAD],
+         not_reached: [Every hole]}

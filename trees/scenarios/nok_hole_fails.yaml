@@ -4,3 +4,5 @@ name: nok_hole_fails
 description: hole 3 always NOK; recorded NOK, the rest screwed
 faults:
   - {kind: nok, hole: "3", attempts: 5, code: TORQUE_LOW}
+# the cycle fails (a hole is NOK) but every other hole is screwed
+expect: {status: failure, nok: {"3": 3}, message: "3 (nok)"}

@@ -5,3 +5,4 @@ description: UR5e protective stop during the second arm move, clear after 5 s, o
 faults:
   - {kind: arm_protective_stop, at: {phase: arm_moving, occurrence: 2, delay_s: 0.2}, clear_after_s: 5.0}
   - {kind: operator_ack, at: {phase: arm_moving, occurrence: 2, delay_s: 8.2}}
+expect: {safety_stops: 1, reached: [Halt all motion, Wait for clearance]}
