@@ -27,6 +27,7 @@ from behaviours.frames import (
 )
 from behaviours.registry import NodeParams, attach_ports, register
 from behaviours.station import resolve_method
+from devices.interfaces import DeviceError
 from perception.geometry import compose, invert
 from perception.holes import HoleDetections, detect_holes
 from perception.registration import register_holes
@@ -44,12 +45,38 @@ def nominal_part_in_ws(ctx: Context, station) -> np.ndarray:
     return part_in_ws(station.roll_deg, station.pitch_deg, station.height_mm, (x, y))
 
 
-@register("align_arm", reads=(keys.STATION_POSE, keys.HOLE_TARGETS), writes=(keys.ARM_VIEW_POSE,), category="arm")
+#: A recorded registration is reused only while the base stands where it stood then.
+SAME_BASE_POSE_M, SAME_BASE_POSE_RAD = 2e-3, np.radians(0.1)
+
+
+def restore_registration(ctx: Context, bb) -> bool:
+    """Put this cycle's journaled hole targets back on the blackboard when the base is still docked
+    where it was when the part was imaged (a resumed cycle: the part is clamped, nothing moved).
+    Re-imaging would not do: holes that hold screws no longer look like holes."""
+    if ctx.journal is None or _have_targets(bb):
+        return False
+    recorded = ctx.journal.registration()
+    if recorded is None:
+        return False
+    targets, base_pose, marker = recorded
+    try:
+        state, now = ctx.cell.base.state(), ctx.cell.base.pose()
+    except DeviceError:
+        return False
+    dt, dr = pose_distance(base_pose, now)
+    if state.docked_marker != marker or dt > SAME_BASE_POSE_M or dr > SAME_BASE_POSE_RAD:
+        return False
+    bb.set(keys.HOLE_TARGETS, targets)
+    return True
+
+
+@register("align_arm", reads=(keys.STATION_POSE,), writes=(keys.ARM_VIEW_POSE, keys.HOLE_TARGETS), category="arm")
 class AlignArm(DeviceJob):
     """Moves the arm camera so its axis is normal to the part's plane (roll, pitch from the station
     cameras), ``standoff_m`` above the screwing surface at the estimated height (paper 4.1). The
     workstation frame comes from the cell's taught T_B_WS. Already done when the hole targets of
-    this cycle exist, or the flange is at the view pose."""
+    this cycle exist — on the blackboard, or in the journal while the base is still docked where
+    the part was imaged (a resumed cycle) — or the flange is at the view pose."""
 
     class Params(NodeParams):
         standoff_m: float | None = None  # None: the cell's camera_standoff_m
@@ -62,7 +89,7 @@ class AlignArm(DeviceJob):
         self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
-        if _have_targets(self.bb):
+        if _have_targets(self.bb) or restore_registration(self.ctx, self.bb):
             return []
         cal, arm = self.ctx.require_cell().calibration, self.ctx.cell.arm
         standoff = self.params.standoff_m or cal.camera_standoff_m
@@ -185,8 +212,11 @@ class RegisterHoles(DeviceJob):
         if reg.method != "paper" and reg.rms_px > self.params.max_rms_px:
             self.feedback_message = f"registration residual {reg.rms_px:.2f} px > {self.params.max_rms_px} px"
             return Status.FAILURE
+        # Holes still to screw must be seen. Not those with a verdict, nor one whose tightening was
+        # interrupted: it may hold a screw now (a screw head is not a hole), and `screw` re-checks it.
+        journal = self.ctx.journal
         todo = [h for h in self.ctx.part.hole_ids
-                if self.ctx.journal is None or self.ctx.journal.hole_status(h) is None]
+                if journal is None or (journal.hole_status(h) is None and journal.open_attempt(h) is None)]
         unseen = [h for h in todo if h not in reg.matches]
         if self.params.require_all_visible and unseen:
             self.feedback_message = f"hole(s) {', '.join(unseen)} not seen in the image; re-imaging"
@@ -206,6 +236,9 @@ class RegisterHoles(DeviceJob):
                 self.feedback_message = "registration gave neither a plane pose nor mm positions"
                 return Status.FAILURE
         self.bb.set(keys.HOLE_TARGETS, targets)
+        if self.ctx.journal is not None:
+            base = self.ctx.cell.base
+            self.ctx.journal.save_registration(targets, base.pose(), base.state().docked_marker or "", reg.method)
         self.feedback_message = (f"{len(reg.matches)} of {len(reg.hole_ids)} holes matched, rms {reg.rms_px:.2f} px"
                                  f" ({reg.method})")
         return Status.SUCCESS

@@ -40,6 +40,18 @@ def _update_result(bb, hole_id: str, **changes) -> None:
     bb.set(keys.HOLE_RESULTS, results)
 
 
+def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
+    """The message of the deepest failed node under ``node`` that said why (a leaf's "screwdriver:
+    link down", not a retry decorator's "final failure"): what the journal records for the hole."""
+    best = node.feedback_message
+    while node is not None:
+        if node.feedback_message and node.status == Status.FAILURE:
+            best = node.feedback_message
+        failed = [c for c in getattr(node, "children", []) if c.status == Status.FAILURE]
+        node = failed[-1] if failed else None
+    return best
+
+
 @register("for_each_hole", kind="decorator", reads=(keys.HOLE_TARGETS,),
           writes=(keys.CURRENT_HOLE, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
 class ForEachHole(py_trees.decorators.Decorator):
@@ -64,6 +76,19 @@ class ForEachHole(py_trees.decorators.Decorator):
         self._order = [h for h in part_order if h in targets]
         self._advance()
 
+    def tick(self):
+        """py_trees' Decorator.tick, except that the child is not ticked when no hole is left to do
+        (a resumed cycle whose holes are all finished): it would run without a current hole."""
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self._current is not None:
+            yield from self.decorated.tick()
+        new_status = self.update()
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
     def update(self) -> Status:
         if self._current is None:
             return self._verdict()
@@ -72,7 +97,7 @@ class ForEachHole(py_trees.decorators.Decorator):
             return Status.RUNNING
         if status == Status.FAILURE:
             if self._journal_status(self._current) not in FINISHED:
-                reason = self.decorated.feedback_message or "failed"
+                reason = _deepest_failure(self.decorated) or "failed"
                 self._set_status(self._current, "nok", reason)
             if self.params.on_failure == "stop":
                 self.feedback_message = f"hole {self._current} failed; stopping (on_failure: stop)"

@@ -100,6 +100,14 @@ class Calibration:
 
 
 @dataclass(frozen=True)
+class TwinTruth:
+    """Twin only: true extrinsics pinned by `screwdrive calibrate --write-cell` (see SimWorld)."""
+
+    T_F_C: PoseSpec
+    T_F_TCP: PoseSpec
+
+
+@dataclass(frozen=True)
 class GeometrySpec:
     T_M_B: PoseSpec
     goals: dict[str, tuple[float, float, float]]  # x, y (m), yaw (deg) in the map
@@ -107,6 +115,7 @@ class GeometrySpec:
     home_q: tuple[float, float, float, float, float, float]
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     calibration_seed: int = 0  # twin only: which calibration residual this cell has (see SimWorld)
+    twin_truth: TwinTruth | None = None  # twin only: pinned true extrinsics (calibrated cells)
 
 
 @dataclass(frozen=True)
@@ -261,7 +270,9 @@ def cell_geometry(cf: CellFile, part: Part) -> CellGeometry:
         T_WS_C={n: s.T_WS_C for n, s in cal.stations.items()},
         station_intrinsics={n: s.intrinsics.intrinsics for n, s in cal.stations.items()},
         arm_intrinsics=cal.arm_camera.intrinsics, T_F_C=cal.T_F_C.T, T_F_TCP=cal.T_F_TCP.T,
-        home_q=tuple(g.home_q), start_pose=tuple(g.start_pose), calibration_seed=g.calibration_seed)
+        home_q=tuple(g.home_q), start_pose=tuple(g.start_pose), calibration_seed=g.calibration_seed,
+        true_T_F_C=g.twin_truth.T_F_C.T if g.twin_truth else None,
+        true_T_F_TCP=g.twin_truth.T_F_TCP.T if g.twin_truth else None)
 
 
 def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Scenario | None = None,

@@ -7,7 +7,7 @@ import json
 import statistics
 import time
 
-from executive import bench_perception, bench_trace
+from executive import bench_perception, bench_reliability, bench_trace
 
 
 def cmd_bench_render(args: argparse.Namespace) -> int:
@@ -71,3 +71,4 @@ def add_parser(sub) -> None:
 
     bench_perception.add_parser(bsub)
     bench_trace.add_parser(bsub)
+    bench_reliability.add_parser(bsub)  # issue 9: safety-stop campaign, device fault matrix

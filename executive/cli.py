@@ -16,12 +16,23 @@ from collections.abc import Sequence
 import py_trees
 
 from behaviours import keys
-from executive import bench_cli, doctor_cli, emulate_cli, journal_cli, perceive_cli, station_cli
+from devices.sim.state import SimStateError
+from executive import (
+    bench_cli,
+    campaign_cli,
+    doctor_cli,
+    emulate_cli,
+    journal_cli,
+    label_cli,
+    matrix_cli,
+    perceive_cli,
+    station_cli,
+)
 from executive.journal import JournalError
 from executive.loader import load_variant, parse_override
 from executive.nodes import default_registry
 from executive.report import hole_table, summary
-from executive.runner import Runner, halt_on_signals, node_path
+from executive.runner import Runner, halt_on_signals
 from executive.session import compile_only, open_session, resolve_tree_path
 from executive.trace_cli import add_trace_arguments
 from perception.yamlspec import SpecError, schema_rows
@@ -137,8 +148,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         session = open_session(args.file, cell=args.cell, seed=args.seed, overrides=_overrides(args.set),
                                rate_hz=args.rate, scenario=args.scenario, journal=args.journal,
-                               resume=args.resume, out_dir=args.out)
-    except JournalError as exc:
+                               resume=args.resume, out_dir=args.out,
+                               sim_state=args.sim_state)  # issue 9: --sim-state
+    except (JournalError, SimStateError) as exc:
         _err(f"screwdrive: {exc}")
         return EXIT_INVALID
     runner = Runner(session.tree, session.clock, rate_hz=session.rate_hz, max_time_s=args.max_time)
@@ -152,11 +164,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if tracer is not None:
         runner.post_tick.append(tracer)
     try:
-        session.tree.setup(timeout=args.setup_timeout)
         with halt_on_signals(runner.stop):
-            result = runner.run()
+            result = session.execute(runner, setup_timeout=args.setup_timeout)
     finally:
-        session.tree.shutdown()
         if tracer is not None:
             tracer.close()
     report = summary(session, result)
@@ -234,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="take up the journal's last unfinished cycle of this variant (finished holes are skipped)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: runs/<variant>-<time>-s<seed>)")
+    p.add_argument("--sim-state", metavar="PATH",  # issue 9: the twin's physical state across crashes
+                   help="twin only: keep the twin's physical state (screws, poses, controller result) in PATH, "
+                        "loaded at start when it exists, saved on every change; with --resume, survives a crash")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--setup-timeout", type=float, default=15.0, metavar="S",
@@ -241,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_trace_arguments(p)
     p.set_defaults(func=cmd_run)
 
-    for module in (journal_cli, perceive_cli, bench_cli, emulate_cli, doctor_cli, station_cli):
+    for module in (journal_cli, perceive_cli, bench_cli, campaign_cli, matrix_cli, label_cli, emulate_cli,
+                   doctor_cli, station_cli):
         module.add_parser(sub)
     return parser
 

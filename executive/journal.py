@@ -70,6 +70,14 @@ CREATE TABLE IF NOT EXISTS holes (
     message TEXT NOT NULL DEFAULT '',
     PRIMARY KEY (cycle_id, hole_id)
 );
+CREATE TABLE IF NOT EXISTS registrations (
+    cycle_id INTEGER PRIMARY KEY REFERENCES cycles(id),
+    targets TEXT NOT NULL,             -- JSON {hole id: 4x4 T_B_TCP}
+    base_pose TEXT NOT NULL,           -- JSON 4x4 T_map_M when the part was imaged
+    marker TEXT NOT NULL DEFAULT '',   -- the docking marker the base was on
+    method TEXT NOT NULL DEFAULT '',
+    recorded_at REAL NOT NULL
+);
 """
 
 
@@ -157,9 +165,13 @@ class Journal:
         self.cycle_id = int(cur.lastrowid)
         return self.cycle_id
 
+    def last_cycle(self) -> Cycle | None:
+        row = self._db.execute("SELECT * FROM cycles ORDER BY id DESC LIMIT 1").fetchone()
+        return Cycle(**dict(row)) if row is not None else None
+
     def resume_cycle(self, variant: str) -> int | None:
-        """Take up the last cycle of ``variant`` that did not finish successfully; JournalError if
-        the journal's last cycle belongs to another variant."""
+        """Take up the last cycle of ``variant`` that did not finish successfully (None: there is
+        none, or it succeeded); JournalError if the journal's last cycle belongs to another variant."""
         row = self._db.execute("SELECT * FROM cycles ORDER BY id DESC LIMIT 1").fetchone()
         if row is None:
             return None
@@ -200,6 +212,25 @@ class Journal:
             self._db.execute("INSERT OR REPLACE INTO holes VALUES (?, ?, ?, ?, ?)",
                              (self._cycle(), hole_id, status, self.attempt_count(hole_id), message))
 
+    # -- registration ---------------------------------------------------------------------
+    def save_registration(self, targets: dict[str, Any], base_pose: Any, marker: str, method: str) -> None:
+        """The cycle's hole targets, with where the base stood: a restarted cycle whose base has not
+        moved reuses them instead of re-imaging a part whose holes now hold screws."""
+        with self._db:
+            self._db.execute("INSERT OR REPLACE INTO registrations VALUES (?, ?, ?, ?, ?, ?)",
+                             (self._cycle(), json.dumps({h: np.asarray(T, float).round(9).tolist()
+                                                         for h, T in targets.items()}),
+                              _pose_json(base_pose), marker or "", method, self.clock.now()))
+
+    def registration(self) -> tuple[dict[str, np.ndarray], np.ndarray, str] | None:
+        """(targets, base pose, marker) recorded for this cycle, or None."""
+        row = self._db.execute("SELECT targets, base_pose, marker FROM registrations WHERE cycle_id=?",
+                               (self._cycle(),)).fetchone()
+        if row is None:
+            return None
+        targets = {h: np.asarray(T, float) for h, T in json.loads(row[0]).items()}
+        return targets, np.asarray(json.loads(row[1]), float), row[2]
+
     def hole_statuses(self, cycle_id: int | None = None) -> dict[str, str]:
         cid = self._cycle() if cycle_id is None else cycle_id
         return {r[0]: r[1] for r in self._db.execute("SELECT hole_id, status FROM holes WHERE cycle_id=?", (cid,))}
@@ -227,13 +258,21 @@ class Journal:
     def finish_attempt(self, attempt_id: int, state: str, *, torque_nm: float | None = None,
                        angle_deg: float | None = None, code: str = "", message: str = "",
                        attained_pose: Any = None, misalignment_mm: float | None = None,
-                       result_seq: int | None = None) -> None:
+                       result_seq: int | None = None, hole_status: str | None = None,
+                       hole_message: str = "") -> None:
+        """Record an attempt's outcome; with ``hole_status``, the hole's verdict in the *same*
+        transaction: a crash between two commits would leave a seated screw without its verdict
+        (screwed again on resume) or an unknown outcome without its operator flag."""
         with self._db:
             self._db.execute(
                 "UPDATE attempts SET state=?, torque_nm=?, angle_deg=?, code=?, message=?, attained_pose=?, "
                 "misalignment_mm=?, result_seq=?, finished_at=? WHERE id=?",
                 (state, torque_nm, angle_deg, code, message, _pose_json(attained_pose), misalignment_mm,
                  result_seq, self.clock.now(), attempt_id))
+            if hole_status is not None:
+                hole = self._db.execute("SELECT hole_id FROM attempts WHERE id=?", (attempt_id,)).fetchone()[0]
+                self._db.execute("INSERT OR REPLACE INTO holes VALUES (?, ?, ?, ?, ?)",
+                                 (self._cycle(), hole, hole_status, self.attempt_count(hole), hole_message))
 
     def attempts(self, cycle_id: int | None = None, hole_id: str | None = None) -> list[Attempt]:
         q, args = "SELECT * FROM attempts", []

@@ -12,7 +12,8 @@ File format (see README, "Tree files"):
 
 - a node is a mapping with exactly one key, its type; the value holds ``name`` (optional), the
   node's parameters, and ``children:`` (composites) or ``child:`` (decorators);
-- ``include: subtrees/x.yaml`` (path relative to the including file) with optional
+- ``include: subtrees/x.yaml`` (path relative to the including file, else a shipped file of that
+  relative path) with optional
   ``with: {param: value}`` and ``name:`` reuses a subtree file (``parameters:`` + ``tree:``);
 - the variant file's top level: ``variant``, ``part``, ``cell``, ``parameters``, ``tree``
   (and ``description``); ``$name`` in any parameter value refers to a parameter, ``$$`` is a
@@ -33,6 +34,7 @@ from behaviours.context import Context
 from behaviours.registry import NodeSpec, Registry
 from perception import yamlspec
 from perception.yamlspec import Converter, LDict, LList, Mark, Problem, SpecError, did_you_mean
+from trees import trees_root
 
 VARIANT_KEYS = ("variant", "description", "part", "cell", "parameters", "tree")
 SUBTREE_KEYS = ("description", "parameters", "tree")
@@ -286,7 +288,7 @@ class _Loader:
         if not isinstance(target, str) or not target:
             self.error(tmark, "include: expected a file path (relative to this file)")
             return None
-        path = (file.parent / target).resolve()
+        path = resolve_relative(file, target)
         if path in stack:
             chain = " -> ".join(p.name for p in (*stack, path))
             self.error(tmark, f"include cycle: {chain}")
@@ -318,6 +320,17 @@ class _Loader:
         if node is not None and "name" in value:
             node.name = str(value["name"])
         return node
+
+
+def resolve_relative(file: Path, target: str) -> Path:
+    """A path in a tree file: relative to that file; if nothing is there, a shipped file of the same
+    relative path (so an integrator's variant in its own project can include
+    ``subtrees/screw_hole.yaml`` or use ``cells/sim.yaml`` without copying them)."""
+    local = (file.parent / target).resolve()
+    if local.exists() or Path(target).is_absolute():
+        return local
+    shipped = (trees_root() / target).resolve()
+    return shipped if shipped.exists() else local
 
 
 def _default_names(node: NodeDesc) -> None:
@@ -372,7 +385,7 @@ def load_variant(path: str | Path, overrides: dict[str, Any] | None = None,
             loader.error(data.value_mark(key), f"{key}: expected a file path")
             refs[key] = None
             continue
-        p = (path.parent / raw).resolve()
+        p = resolve_relative(path, raw)
         if not p.is_file():
             loader.error(data.value_mark(key), f"{key} file not found: {raw} (looked for {p})")
         refs[key] = p

@@ -17,6 +17,7 @@ from devices.clock import Clock, VirtualClock, WallClock
 from devices.sim.scenario import Scenario, load_scenario
 from executive.journal import Journal, JournalError
 from executive.loader import Variant, build_tree, load_variant
+from executive.runner import Runner, RunResult
 from perception.part import Part, load_part
 from perception.yamlspec import Mark, Problem, SpecError
 from trees import trees_root
@@ -55,16 +56,33 @@ class Session:
     scenario: Scenario | None = None
     resumed: bool = False
     out_dir: Path | None = None
+    nothing_to_resume: bool = False  # --resume found the journal's last cycle already finished
     _executor: Any = field(default=None, repr=False)
+    sim_state: Any = None  # devices.sim.state.SimStateStore with --sim-state (issue 9), else None
 
     @property
     def world(self):
         return self.cell.world
 
+    def execute(self, runner: Runner, setup_timeout: float = 15.0) -> RunResult:
+        """Set the tree up, run it to the end with ``runner``, shut it down. The one place a session
+        is run (the CLI adds signal handling around it, the harness does not)."""
+        if self.nothing_to_resume:
+            return RunResult("success", 0, 0.0, 0.0,
+                             f"cycle #{self.journal.cycle_id} had already finished successfully: nothing to resume")
+        try:
+            self.tree.setup(timeout=setup_timeout)
+            return runner.run()
+        finally:
+            self.tree.shutdown()
+
     def close(self, status: str, message: str = "") -> None:
         """Record the cycle's end in the journal and release threads and files."""
-        self.journal.finish_cycle(status, message)
+        if not self.nothing_to_resume:
+            self.journal.finish_cycle(status, message)
         self.journal.close()
+        if self.sim_state is not None:  # issue 9: the twin's last physical state on disk
+            self.sim_state.save()
         self.cell.close()
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
@@ -104,9 +122,12 @@ def make_clock(cell_file, cell_path: Path) -> Clock:
 def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
                  overrides: dict[str, Any] | None = None, rate_hz: float | None = None,
                  scenario: str | Path | Scenario | None = None, journal: str | Path | None = None,
-                 resume: bool = False, out_dir: str | Path | None = None) -> Session:
+                 resume: bool = False, out_dir: str | Path | None = None,
+                 sim_state: str | Path | None = None) -> Session:
     """Check the variant, load part, cell (and the twin's world), open the journal, build the
-    tree. Raises SpecError for bad files, JournalError for an unusable journal."""
+    tree. Raises SpecError for bad files, JournalError for an unusable journal.
+    ``sim_state``: a file keeping the twin's physical state across process crashes (loaded when it
+    exists, saved on every change; devices/sim/state.py); SimStateError when unusable."""
     py_trees.blackboard.Blackboard.clear()  # py_trees' blackboard is process-wide: start each run clean
     variant = load_variant(resolve_tree_path(tree), overrides)
     part = load_part(variant.part) if variant.part else None
@@ -117,22 +138,35 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
         scenario = load_scenario(resolve_tree_path(scenario))
     the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
     part = part or the_cell.part
+    store = None
+    if sim_state is not None:  # issue 9: load the twin's physical state (crash persistence)
+        from devices.sim.state import SimStateStore
+
+        store = SimStateStore.attach(sim_state, the_cell)
     out = Path(out_dir) if out_dir else None
     journal_path = Path(journal) if journal else ((out or default_out_dir(variant.variant, seed)) / "journal.sqlite")
     jr = Journal(journal_path, clock)
-    resumed = False
+    resumed = nothing_to_resume = False
     if resume:
         resumed = jr.resume_cycle(variant.variant) is not None
-    if not resumed:
+        last = jr.last_cycle()
+        # The last cycle already finished (a crash after its end was committed): a resume has
+        # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
+        nothing_to_resume = not resumed and last is not None and last.status == "success"
+        if nothing_to_resume:
+            jr.cycle_id = last.id
+    if not resumed and not nothing_to_resume:
         jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
     executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
     ctx = Context(clock=clock, cell=the_cell, part=part, journal=jr, variant=variant.variant,
                   settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell))
     bt = build_tree(variant, ctx)
     ctx.tick_source = lambda: bt.count
+    if store is not None:  # issue 9: each tick's physical changes are on disk before the next tick
+        bt.add_post_tick_handler(store.on_tick)
     return Session(variant, ctx, bt, clock, rate_hz or the_cell.tick_hz, cell_path, seed, the_cell, part, jr,
                    scenario if isinstance(scenario, Scenario) else None, resumed, out or journal_path.parent,
-                   executor)
+                   nothing_to_resume=nothing_to_resume, _executor=executor, sim_state=store)
 
 
 def compile_only(tree: str | Path,

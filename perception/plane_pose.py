@@ -61,11 +61,28 @@ def estimate_plane_pose(object_points_m: np.ndarray, image_points_px: np.ndarray
     if n < 3:
         return None
     K, dist = intrinsics.K, intrinsics.dist_array
-    flag = cv2.SOLVEPNP_IPPE if n >= 4 else cv2.SOLVEPNP_SQPNP
-    try:
-        _, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist, flags=flag)
-    except cv2.error:
-        return None
+    # IPPE is the planar solver, but it returns nothing for some near-degenerate layouts (four
+    # collinear holes and one more: what is left of a rectangle pattern once three holes hold
+    # screws). SQPnP, then an iterative solve from the prior, take over there.
+    flags = [cv2.SOLVEPNP_IPPE, cv2.SOLVEPNP_SQPNP] if n >= 4 else [cv2.SOLVEPNP_SQPNP]
+    rvecs, tvecs, errs = (), (), None
+    for flag in flags:
+        try:
+            _, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist, flags=flag)
+        except cv2.error:
+            continue
+        if len(rvecs):
+            break
+    if not len(rvecs) and T_C_P_guess is not None and n >= 4:
+        rv0, _ = cv2.Rodrigues(np.ascontiguousarray(T_C_P_guess[:3, :3]))
+        tv0 = np.ascontiguousarray(T_C_P_guess[:3, 3].reshape(3, 1))
+        try:
+            ok, rv, tv = cv2.solvePnP(obj, img, K, dist, rv0, tv0, useExtrinsicGuess=True,
+                                      flags=cv2.SOLVEPNP_ITERATIVE)
+        except cv2.error:
+            ok = False
+        if ok:
+            rvecs, tvecs, errs = (rv,), (tv,), None
     sols = []
     for rv, tv, e in zip(rvecs, tvecs, np.ravel(errs) if errs is not None else [0] * len(rvecs),
                          strict=False):

@@ -108,7 +108,14 @@ def _construct(node: yaml.Node, path: str, problems: list[Problem], scalars: yam
             items.item_marks.append(mark_of(item, path))
         return items
     # Scalars: let PyYAML's safe constructor resolve the tag (int, float, bool, null, str).
-    return scalars.construct_object(node, deep=True)
+    try:
+        return scalars.construct_object(node, deep=True)
+    except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
+        # an unknown tag (`!x`) or a value its explicit tag cannot read (`!!int abc`): a located
+        # problem, not a traceback (issue 9: found by fuzzing)
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        problems.append(Problem(mark_of(node, path), f"cannot read this value: {what}"))
+        return None
 
 
 def loads(text: str, path: str = "<string>") -> Any:
@@ -120,6 +127,12 @@ def loads(text: str, path: str = "<string>") -> Any:
         line, col = (m.line + 1, m.column + 1) if m else (1, 1)
         msg = exc.problem or exc.context or "invalid YAML"
         raise SpecError([Problem(Mark(path, line, col), f"YAML syntax error: {msg}")]) from None
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow (binary data): locate it
+        before = text[: exc.position]
+        line, col = before.count("\n") + 1, exc.position - (before.rfind("\n") + 1) + 1
+        ch = exc.character if isinstance(exc.character, int) else ord(exc.character)
+        raise SpecError([Problem(Mark(path, line, col),
+                                 f"YAML error: unacceptable character #x{ch:04x}: {exc.reason}")]) from None
     except yaml.YAMLError as exc:
         raise SpecError([Problem(Mark(path, 1, 1), f"YAML error: {exc}")]) from None
     if node is None:

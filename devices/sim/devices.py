@@ -501,6 +501,7 @@ class SimScrewdriver:
         self._last: TighteningResult | None = None
         self._job: SimJob | None = None
         self._running = False
+        self._pending: dict | None = None  # the running tightening, for devices.sim.state (crash persistence)
 
     def _dropped(self) -> bool:
         return self.world.dropped(self.name, self.world.clock.now())
@@ -537,18 +538,19 @@ class SimScrewdriver:
             if best is None or lat < best[1]:
                 best = (h, lat, tip[2] * 1000 - h.z_mm)
         h, lat, axial = best
+        tipmm = (float(tip[0] * 1000), float(tip[1] * 1000), float(tip[2] * 1000))  # campaign truth record
         tilt_term = math.tan(math.radians(tilt)) * sd.engagement_mm.value
         mis = lat + tilt_term
         allow = h.max_misalignment_mm
         reach = max(h.chamfer_mm, h.diameter_mm) / 2 + h.screw_diameter_mm / 2
         if lat > reach:
-            return AttemptTruth(t, None, lat, tilt, axial, mis, allow, False, "NO_ENGAGE")
+            return AttemptTruth(t, None, lat, tilt, axial, mis, allow, False, "NO_ENGAGE", tipmm)
         if abs(axial) > sd.contact_window_mm.value:
-            return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, False, "NO_ENGAGE")
+            return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, False, "NO_ENGAGE", tipmm)
         if mis > allow:
             code = "ANGLE_MAX" if tilt_term > lat else "CROSS_THREAD"
-            return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, False, code)
-        return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, True, "OK")
+            return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, False, code, tipmm)
+        return AttemptTruth(t, h.id, lat, tilt, axial, mis, allow, True, "OK", tipmm)
 
     def _trace(self, code: str, T: float, rng: np.random.Generator) -> tuple[tuple[float, float, float], ...]:
         sd = self.world.profile.screwdriver
@@ -601,11 +603,15 @@ class SimScrewdriver:
         program = self._program
         self._running = True
         final = {"done": False}
+        self._pending = {"t0": t0, "truth": truth, "code": code, "program": program, "T": T, "trace": trace,
+                         "double": double, "final": final}
+        w.changed()  # the controller is turning: persisted before this returns
 
         def evaluate(now: float) -> JobState:
             t_drop = w.drop_start(self.name, t0, now)
             if t_drop is not None:
                 self._running = False
+                self._pending = None
                 return JobState("failed", 0.0, f"{self.name}: link down during tightening", LINK_DOWN)
             if now - t0 < T:
                 return JobState("running", (now - t0) / T, f"{self.name}: tightening")
@@ -634,6 +640,7 @@ class SimScrewdriver:
                   trace: tuple, double: bool) -> None:
         w = self.world
         self._running = False
+        self._pending = None
         self._seq += 1
         ok = code == "OK"
         torque, angle = trace[-1][1], trace[-1][2]
@@ -641,7 +648,7 @@ class SimScrewdriver:
                                       trace, raw=f"{self._seq};{program};{'OK' if ok else 'NOK'};{torque:.2f};"
                                                  f"{angle:.0f};{code}")
         attempt = AttemptTruth(t0, truth.hole, truth.lateral_mm, truth.tilt_deg, truth.axial_mm,
-                               truth.misalignment_mm, truth.allowance_mm, ok, code)
+                               truth.misalignment_mm, truth.allowance_mm, ok, code, truth.tip_P_mm)
         w.attempts.append(attempt)
         w.stats.tightenings += 1
         if double:
@@ -651,6 +658,7 @@ class SimScrewdriver:
         if ok and truth.hole is not None:
             w.screwed.add(truth.hole)
         w.log("tightening", self.name, code, hole=truth.hole, misalignment_mm=truth.misalignment_mm)
+        w.changed()  # the result is stored (and the screw seated): persisted at once
 
     def last_result(self) -> TighteningResult | None:
         if self._dropped():

@@ -70,6 +70,11 @@ class CellGeometry:
     # not of a cycle: it is drawn from this seed, so it biases every cycle alike (ISO 9283
     # accuracy) instead of scattering them (repeatability).
     calibration_seed: int = 0
+    # Twin only, optional: the true arm-camera and TCP extrinsics, pinned. A cell whose nominal
+    # calibration was written by `screwdrive calibrate` (the simulated procedure, paper 4.3.2) keeps
+    # the truth it was calibrated against here, so editing the nominal does not move the truth.
+    true_T_F_C: np.ndarray | None = None
+    true_T_F_TCP: np.ndarray | None = None
 
     @property
     def T_map_WS(self) -> np.ndarray:
@@ -112,6 +117,9 @@ class AttemptTruth:
     allowance_mm: float
     ok: bool
     code: str
+    # Truth record for campaigns (ISO 9283, paper Sec. 5.3): the true screwdriver tip at contact
+    # in the part frame P (mm), from the true flange pose and the true T_F_TCP. None: not recorded.
+    tip_P_mm: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -153,6 +161,7 @@ class SimWorld:
         self.screwed: set[str] = set(self.scenario.screwed_holes)
         self.phase_starts: dict[str, list[float]] = {}
         self.faults = [FaultState(f) for f in self.scenario.faults]
+        self.on_change: list = []  # called when physical state changes at once (devices.sim.state saves)
         for fs in self.faults:
             if fs.fault.at.time is not None:
                 fs.start = fs.fault.at.time
@@ -187,6 +196,10 @@ class SimWorld:
         self.T_F_C = perturb(g.T_F_C, rc, cal.arm_camera_translation_mm.scale / 1000,
                              cal.arm_camera_rotation_deg.scale)
         self.T_F_TCP = perturb(g.T_F_TCP, rc, cal.tcp_translation_mm.scale / 1000, cal.tcp_rotation_deg.scale)
+        if g.true_T_F_C is not None:  # pinned truth (after the draws, so the station draws stay put)
+            self.T_F_C = np.asarray(g.true_T_F_C, float)
+        if g.true_T_F_TCP is not None:
+            self.T_F_TCP = np.asarray(g.true_T_F_TCP, float)
         self.T_WS_C = {name: perturb(T, rc, cal.station_camera_translation_mm.scale / 1000,
                                      cal.station_camera_rotation_deg.scale) for name, T in sorted(g.T_WS_C.items())}
 
@@ -230,6 +243,12 @@ class SimWorld:
             self.stats.stop_times.append(fs.start)
             if fs.end < INF:
                 self.stats.clear_times.append(fs.end)
+
+    def changed(self) -> None:
+        """A device changed physical state that must survive a crash now (a tightening started or
+        ended): listeners (``devices.sim.state.SimStateStore``) persist it before anything else runs."""
+        for listener in self.on_change:
+            listener()
 
     def mark_phase(self, phase: str, t: float) -> None:
         """A sim device reports that ``phase`` starts at ``t``; phase-triggered faults resolve here."""

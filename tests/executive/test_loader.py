@@ -389,3 +389,28 @@ def test_parse_override(text, value):
 def test_parse_override_rejects_garbage():
     with pytest.raises(ValueError):
         parse_override("no-equals")
+
+
+def test_a_variant_outside_the_checkout_can_use_shipped_subtrees_and_parts(tmp_path):
+    f = write(tmp_path, "my_variant.yaml", """
+        variant: mine
+        part: parts/assembly_object_1.yaml
+        tree:
+          include: subtrees/safety_hold.yaml
+        """)
+    v = load_variant(f)
+    from trees import trees_root
+
+    assert v.part == (trees_root() / "parts/assembly_object_1.yaml").resolve()
+    assert v.root.name == "Safety hold" and (trees_root() / "subtrees/safety_hold.yaml").resolve() in v.files
+
+
+def test_a_local_file_wins_over_the_shipped_one(tmp_path):
+    write(tmp_path, "subtrees/safety_hold.yaml", """
+        tree: {success: {name: Mine}}
+        """)
+    f = write(tmp_path, "v.yaml", """
+        variant: v
+        tree: {include: subtrees/safety_hold.yaml}
+        """)
+    assert load_variant(f).root.name == "Mine"

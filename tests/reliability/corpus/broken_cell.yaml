@@ -1,0 +1,4 @@
+name: broken
+clock: sometimes
+devices:
+  base: {type: sim}

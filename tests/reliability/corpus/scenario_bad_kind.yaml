@@ -1,0 +1,3 @@
+name: s
+faults:
+  - {kind: meteor_strike, at: {time: 1.0}}

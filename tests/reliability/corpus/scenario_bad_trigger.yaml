@@ -1,0 +1,3 @@
+name: s
+faults:
+  - {kind: base_safety_stop, at: {phase: dancing}}

@@ -1,0 +1,3 @@
+name: s
+faults:
+  - {kind: device_drop, device: base, at: {time: -3}}

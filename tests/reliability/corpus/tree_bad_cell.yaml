@@ -1,0 +1,3 @@
+variant: x
+cell: broken_cell.yaml
+tree: {success: {}}

@@ -1,0 +1,5 @@
+variant: x
+tree:
+  retry:
+    attempts: three
+    child: {success: {}}

@@ -1,0 +1,3 @@
+variant: x
+part: broken_part.yaml
+tree: {success: {}}

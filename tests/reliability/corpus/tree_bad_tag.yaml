@@ -1,0 +1,2 @@
+variant: !0 x
+tree: {success: {}}

@@ -1,0 +1,3 @@
+variant: x
+variant: y
+tree: {success: {}}

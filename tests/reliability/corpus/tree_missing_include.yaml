@@ -1,0 +1,3 @@
+variant: x
+tree:
+  include: subtrees/does_not_exist.yaml

@@ -1,0 +1,3 @@
+variant: x
+part: parts/no_such_part.yaml
+tree: {success: {}}

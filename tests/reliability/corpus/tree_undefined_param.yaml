@@ -1,0 +1,3 @@
+variant: x
+tree:
+  wait: {seconds: $nowhere}

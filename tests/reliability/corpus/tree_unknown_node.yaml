@@ -1,0 +1,5 @@
+variant: x
+tree:
+  sequense:
+    memory: true
+    children: [{success: {}}]
