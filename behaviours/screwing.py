@@ -215,8 +215,10 @@ class Screw(DeviceJob):
 
     Already done when the journal has the hole as OK. The attempt is journaled before the start
     and its result before this leaf reports. An attempt left open by a crash or a halt is first
-    re-checked against the controller's last result: a newer result settles it; with none, the
-    outcome cannot be known and the hole is flagged for the operator instead of screwed again."""
+    re-checked against the controller's last result: a newer result settles it; a controller whose
+    result counter survives a restart (``result_counter_persists``) and has not moved never
+    started; otherwise the outcome cannot be known and the hole is flagged for the operator
+    instead of screwed again."""
 
     class Params(NodeParams):
         program: int
@@ -258,10 +260,17 @@ class Screw(DeviceJob):
         open_attempt = journal.open_attempt(self._hole)
         if open_attempt is None:
             return
-        last = self.ctx.cell.screwdriver.last_result()
+        driver = self.ctx.cell.screwdriver
+        last = driver.last_result()
         before = open_attempt.result_seq_before or 0
         if last is not None and last.seq > before:
             self._record(open_attempt.id, last, recovered=True)
+        elif getattr(driver, "result_counter_persists", False) and (last.seq if last else 0) == before:
+            # The controller's own result counter (it survives our restart) has not moved, and a
+            # controller that started a rundown always ends it with a result: it never started.
+            journal.finish_attempt(open_attempt.id, "nok", code="NOT_STARTED",
+                                   message="interrupted before the screwdriver started (its result counter "
+                                           "did not move)")
         else:
             journal.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
                                    message="interrupted; the controller has no result for it",

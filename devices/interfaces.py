@@ -148,6 +148,11 @@ class TighteningResult:
 
 @runtime_checkable
 class Screwdriver(Protocol):
+    """A tightening controller. Optional attribute ``result_counter_persists`` (default False):
+    True when ``last_result().seq`` is the controller's own counter, which survives a restart of
+    this process; only then may an interrupted attempt whose counter did not move be taken as
+    "never started" instead of flagged for the operator."""
+
     def select_program(self, program: int) -> Job: ...
 
     def start(self) -> Job:

@@ -118,13 +118,20 @@ def markdown(rep: dict) -> str:
     L += [f"- MISSED: {m}" for m in miss] or ["- all met"]
     if rep.get("attribution"):
         L += ["", "## Error budget (one source on at a time)", "",
-              "| source | share of per-hole error² | mean ΔL | mean r | tightenings OK |", "|---|---|---|---|---|"]
+              "| source | share of per-hole error² | mean ΔL | mean r | Δθx | Δθy | tightenings OK |",
+              "|---|---|---|---|---|---|---|"]
         for s in rep["attribution"]["sources"]:
+            tilt = s.get("tilt_error_deg") or {}
             L.append(f"| {s['source']} | {_f(s['share'], 2)} | {_f(s['accuracy_mm'])} | {_f(s['repeatability_mm'])} "
-                     f"| {s['successes']}/{s['insertions']} |")
+                     f"| {_f(tilt.get('x'))} | {_f(tilt.get('y'))} | {s['successes']}/{s['insertions']} |")
         L += ["", rep["attribution"]["note"]]
     if rep.get("dominant_source"):
-        L += ["", f"Dominant error source: **{rep['dominant_source']}**."]
+        L += ["", f"Dominant error source (per-hole error): **{rep['dominant_source']}**."]
+        sources = [s for s in rep["attribution"]["sources"] if s["source"] != "all off" and s.get("tilt_error_deg")]
+        if sources:
+            worst = max(sources, key=lambda s: s["tilt_error_deg"]["x"] ** 2 + s["tilt_error_deg"]["y"] ** 2)
+            L += [f"Dominant source of the station tilt error: **{worst['source']}** (alone: Δθx "
+                  f"{_f(worst['tilt_error_deg']['x'])}°, Δθy {_f(worst['tilt_error_deg']['y'])}°)."]
     if rep.get("errors"):
         L += ["", "## Cycles that raised", ""] + [f"- seed {e['seed']}: {e['error']}" for e in rep["errors"]]
     return "\n".join(L) + "\n"

@@ -491,6 +491,9 @@ class SimScrewdriver:
     within its allowance (paper eq. 25, chamfer counted), tilt included."""
 
     name = "screwdriver"
+    # Its counter is part of the twin's physical state (kept across crashes with --sim-state), as a
+    # real controller keeps its own across a restart of the robot PC.
+    result_counter_persists = True
 
     def __init__(self, world: SimWorld, arm: SimArm, base: SimMobileBase):
         self.world = world

@@ -125,13 +125,14 @@ def test_slow_reply_times_out_with_message(emu, closing):
 
 
 def test_refused_connection(closing):
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()  # nothing listens there now
-    b = base_for(port, closing)
-    st = wait_job(b.navigate("station_1"))
-    assert st.status == "failed" and st.code == "unreachable" and "refused" in st.message
-    with pytest.raises(DeviceError) as e:
-        b.pose()
-    assert e.value.fault == "unreachable"
+    # Bound but not listening: connections are refused, and no other test can take the port
+    # meanwhile (closing it first made this test flaky in a full run).
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        b = base_for(port, closing)
+        st = wait_job(b.navigate("station_1"))
+        assert st.status == "failed" and st.code == "unreachable" and "refused" in st.message
+        with pytest.raises(DeviceError) as e:
+            b.pose()
+        assert e.value.fault == "unreachable"

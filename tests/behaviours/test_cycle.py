@@ -182,3 +182,36 @@ def test_resume_with_every_hole_already_finished_screws_nothing(tmp_path):
     r = run_tree("assembly_object_1", journal=path, resume=True)
     assert r.ok, r.explain()
     assert r.world.stats.tightenings == 0 and all(h["attempts"] == 0 for h in r.holes.values())
+
+
+def _journal_with_open_attempt(path, seq_before):
+    from devices.clock import VirtualClock
+    from executive.journal import Journal
+
+    jr = Journal(path, VirtualClock())
+    jr.begin_cycle("assembly_object_1")
+    jr.start_attempt("1", 1, None, seq_before)  # then the process died
+    jr.close()
+
+
+def test_open_attempt_with_an_unmoved_persistent_counter_never_started(tmp_path):
+    _journal_with_open_attempt(tmp_path / "j.sqlite", 0)  # the twin's controller counter is 0 too
+    r = run_tree("assembly_object_1", journal=tmp_path / "j.sqlite", resume=True)
+    assert r.ok and r.holes["1"]["attempts"] == 2 and r.world.stats.double_screws == 0
+    from executive.journal import Journal
+
+    first = next(a for a in Journal(tmp_path / "j.sqlite", r.world.clock).attempts() if a.hole_id == "1")
+    assert first.code == "NOT_STARTED"
+
+
+def test_open_attempt_without_a_result_is_flagged_for_the_operator(tmp_path):
+    """A controller whose counter does not survive restarts (or one that moved backwards) cannot
+    tell: the hole is flagged for the operator and never screwed blindly."""
+    _journal_with_open_attempt(tmp_path / "j.sqlite", 5)  # a counter this controller never had
+
+    def not_persistent(session, runner):
+        session.cell.screwdriver.result_counter_persists = False
+
+    r = run_tree("assembly_object_1", journal=tmp_path / "j.sqlite", resume=True, session_hook=not_persistent)
+    assert r.status == "failure" and r.holes["1"]["result"] == "operator" and r.holes["1"]["attempts"] == 1
+    assert "1" not in r.world.screwed and all(h["result"] == "ok" for k, h in r.holes.items() if k != "1")

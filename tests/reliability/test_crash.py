@@ -36,18 +36,17 @@ def test_kill_after_the_result_commit_does_not_screw_the_hole_again(tmp_path):
     assert not bad and facts["1"]["attempts"] == 1
 
 
-def test_interrupted_without_result_is_flagged_for_the_operator_and_never_rescrewed(tmp_path):
-    """Killed between 'attempt started' and the screwdriver's start, then killed again right after
-    the re-check recorded 'unknown': the operator flag must survive (it was a second commit)."""
+def test_killed_between_the_attempt_commit_and_the_start_is_screwed_once(tmp_path):
+    """Killed after "attempt started" was committed but before the screwdriver got its start: the
+    controller's persistent result counter has not moved, so the rundown never started; the
+    resumed run records NOT_STARTED and screws the hole exactly once (no operator needed)."""
     assert _child(tmp_path, crash="start_attempt:1").returncode == -9
-    assert _child(tmp_path, crash="finish_attempt:1").returncode == -9
     r = _child(tmp_path)
-    assert r.returncode == 1  # the policy: a hole needs the operator
+    assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout)
-    assert out["holes"][0]["result"] == "operator" and out["holes"][0]["attempts"] == 1
-    assert out["double_screws"] == 0
+    assert out["double_screws"] == 0 and out["holes"][0]["result"] == "ok" and out["holes"][0]["attempts"] == 2
     bad, facts = check(tmp_path / "j.sqlite", tmp_path / "s.json")
-    assert not bad and not facts["1"]["seated"]
+    assert not bad and facts["1"]["ok_tightenings"] == 1
 
 
 def test_sim_state_restores_the_world_and_a_finished_cycle_stays_finished(tmp_path):
@@ -83,7 +82,7 @@ def test_short_seeded_torture(tmp_path):
 
 @pytest.mark.slow
 def test_long_torture(tmp_path):
-    rep = torture(kills=30, rng=7, journal_points=3, workdir=tmp_path / "t")
+    rep = torture(kills=30, rng=7, journal_points=3, workdir=tmp_path / "t", tick_sleep=0.015)  # ~21 s cycle
     assert rep.ok, rep.violations
     assert len(rep.kills) >= 30
 
