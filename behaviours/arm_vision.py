@@ -25,7 +25,7 @@ from behaviours.frames import (
     part_in_ws,
     pose_distance,
 )
-from behaviours.registry import NodeParams, attach_ports, register
+from behaviours.registry import NodeParams, register
 from behaviours.station import resolve_method
 from devices.interfaces import DeviceError
 from perception.geometry import compose, invert
@@ -83,11 +83,6 @@ class AlignArm(DeviceJob):
         speed: float = 0.25
         acceleration: float = 1.2
 
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
-
     def steps(self) -> list[Step]:
         if _have_targets(self.bb) or restore_registration(self.ctx, self.bb):
             return []
@@ -107,10 +102,6 @@ class AlignArm(DeviceJob):
 class CaptureArmImage(DeviceJob):
     """Takes one arm-camera image once the arm is still. Each run takes a new image (a retry
     re-images); already done when this cycle's hole targets exist."""
-
-    def __init__(self, name: str, params: NodeParams, ctx: Context):
-        super().__init__(name, ctx)
-        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -137,11 +128,6 @@ class DetectHoles(DeviceJob):
 
     class Params(NodeParams):
         method: Literal["auto", "paper", "default"] = "auto"
-
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -176,11 +162,6 @@ class RegisterHoles(DeviceJob):
         method: Literal["auto", "paper", "default"] = "auto"
         require_all_visible: bool = True
         max_rms_px: float = 3.0
-
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):

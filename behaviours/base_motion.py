@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from behaviours.context import Context
 from behaviours.device_job import DeviceJob, Step
 from behaviours.registry import NodeParams, register
 
@@ -14,10 +13,6 @@ class Navigate(DeviceJob):
 
     class Params(NodeParams):
         goal: str
-
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
 
     def steps(self) -> list[Step]:
         base = self.ctx.require_cell().base
@@ -34,10 +29,6 @@ class Dock(DeviceJob):
     class Params(NodeParams):
         marker: str
 
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-
     def steps(self) -> list[Step]:
         base = self.ctx.require_cell().base
         if base.state().docked_marker == self.params.marker:
@@ -48,9 +39,6 @@ class Dock(DeviceJob):
 @register("undock", category="base")
 class Undock(DeviceJob):
     """Leaves the docking marker. Already done when not docked."""
-
-    def __init__(self, name: str, params: NodeParams, ctx: Context):
-        super().__init__(name, ctx)
 
     def steps(self) -> list[Step]:
         base = self.ctx.require_cell().base

@@ -6,9 +6,8 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours import keys
-from behaviours.context import Context
 from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, attach_ports, register
+from behaviours.registry import NodeParams, register
 
 
 @register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
@@ -22,11 +21,6 @@ class Finish(DeviceJob):
         undock: bool = False
         speed: float = 1.05
         acceleration: float = 1.4
-
-    def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
 
     def steps(self) -> list[Step]:
         cell = self.ctx.require_cell()

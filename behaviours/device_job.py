@@ -13,6 +13,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours.context import Context
+from behaviours.registry import NodeParams, attach_ports
 from devices.interfaces import DeviceError, Job, JobState
 
 Step = Callable[[], Job]
@@ -22,13 +23,15 @@ class DeviceJob(py_trees.behaviour.Behaviour):
     """Base of leaves that run a short list of device jobs in order.
 
     Subclasses override ``steps()`` (return [] when the work is already done: idempotence) and,
-    when they need to, ``finished(state)`` for the last job's result. They override nothing of
+    when they need to, ``finished(state)`` for the last job's result. The base stores ``params``
+    and ``ctx`` and attaches ``self.bb`` with the node's declared ports. They override nothing of
     py_trees' own beyond what this base does.
     """
 
-    def __init__(self, name: str, ctx: Context):
+    def __init__(self, name: str, params: NodeParams, ctx: Context):
         super().__init__(name=name)
-        self.ctx = ctx
+        self.params, self.ctx = params, ctx
+        self.bb = attach_ports(self)  # exactly the blackboard keys the node declares
         self._steps: list[Step] = []
         self._job: Job | None = None
         self._failed = ""

@@ -137,11 +137,6 @@ class ForEachHole(py_trees.decorators.Decorator):
 class _HoleMotion(DeviceJob):
     """Shared by approach_hole and retract: flange moves relative to the current hole's target."""
 
-    def __init__(self, name: str, params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
-
     def _target(self) -> np.ndarray:
         hole = self.bb.get(keys.CURRENT_HOLE)
         return self.bb.get(keys.HOLE_TARGETS)[hole]
@@ -182,7 +177,6 @@ class ApproachHole(_HoleMotion):
             return []
         pre = offset_along_tool(target, self.params.approach_mm / 1000.0)
         return [self._move(pre), self._move(contact)]
-
 
     def nothing_to_do(self) -> Status:
         verdict = getattr(self, "_verdict", None)
@@ -226,9 +220,7 @@ class Screw(DeviceJob):
         torque_max_nm: float | None = None
 
     def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
+        super().__init__(name, params, ctx)
         self._hole = ""
         self._attempt_id: int | None = None
         self._seq_before: int | None = None

@@ -154,9 +154,7 @@ class EstimateStationPose(DeviceJob):
         method: Literal["auto", "paper", "default"] = "auto"
 
     def __init__(self, name: str, params: Params, ctx: Context):
-        super().__init__(name, ctx)
-        self.params = params
-        self.bb = attach_ports(self)
+        super().__init__(name, params, ctx)
         self._detector: YoloSegDetector | None = None
 
     def setup(self, **kwargs) -> None:

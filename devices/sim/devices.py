@@ -100,6 +100,20 @@ def _trapezoid_s(tau: float, T: float, d: float, v: float, a: float) -> float:
 # Mobile base
 
 
+def _halt(device, command: str) -> None:
+    """Stop a moving sim device now (base or arm): the motion ends where it is, its job is cancelled
+    with code STOPPED, and the halt time is recorded for the safety figures."""
+    t = device.world.clock.now()
+    device.world.stats.halt_times.append(t)
+    device.world.log("halt", device.name, command)
+    if device._job is not None:
+        device._job.poll()
+    if device._motion is not None:
+        device._halt_at(t)
+        if device._job is not None:
+            device._job.finish(JobState("cancelled", 0.0, f"{device.name}: stopped", "STOPPED"))
+
+
 class SimMobileBase:
     """A MiR100 on the twin: navigation, docking to a marker, scanner safety stops."""
 
@@ -257,15 +271,7 @@ class SimMobileBase:
         return BaseState(mode, self._at_goal, self._docked, field, msg)
 
     def stop(self) -> None:
-        t = self.world.clock.now()
-        self.world.stats.halt_times.append(t)
-        self.world.log("halt", self.name, "stop()")
-        if self._job is not None:
-            self._job.poll()
-        if self._motion is not None:
-            self._halt_at(t)
-            if self._job is not None:
-                self._job.finish(JobState("cancelled", 0.0, f"{self.name}: stopped", "STOPPED"))
+        _halt(self, "stop()")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -460,15 +466,7 @@ class SimArm:
         return ArmSafety(False, False, "normal", "")
 
     def stop(self) -> None:
-        t = self.world.clock.now()
-        self.world.stats.halt_times.append(t)
-        self.world.log("halt", self.name, "stopL")
-        if self._job is not None:
-            self._job.poll()
-        if self._motion is not None:
-            self._halt_at(t)
-            if self._job is not None:
-                self._job.finish(JobState("cancelled", 0.0, f"{self.name}: stopped", "STOPPED"))
+        _halt(self, "stopL")
 
     def unlock_protective_stop(self) -> bool:
         self._check()
