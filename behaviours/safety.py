@@ -81,11 +81,21 @@ class SafetyStopped(py_trees.behaviour.Behaviour):
         return Status.FAILURE
 
 
+def _moving(cell) -> bool:
+    """Is the base or the arm moving now? A device that cannot be read counts as moving (fail-safe)."""
+    try:
+        return cell.arm.is_moving() or cell.base.state().mode in ("executing", "docking")
+    except DeviceError:
+        return True
+
+
 @register("halt_motion", writes=(keys.SAFETY_EVENTS,), category="safety")
 class HaltMotion(py_trees.behaviour.Behaviour):
     """Stops every moving device now: base motion paused, arm stopL, tightening aborted.
-    Idempotent (repeated every tick of a stop); always SUCCESS — a device that cannot be reached
-    is logged, since its own safety controller has already stopped it."""
+    Ticked every tick of a stop, it commands the halt in the stop's first tick and again only if a
+    device is seen moving afterwards (a real cell's MiR and UR are not sent a stop every 50 ms).
+    Always SUCCESS — a device that cannot be reached is logged, since its own safety controller
+    has already stopped it."""
 
     def __init__(self, name: str, params: NodeParams, ctx: Context):
         super().__init__(name=name)
@@ -94,14 +104,18 @@ class HaltMotion(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         cell = self.ctx.require_cell()
+        events = list(self.bb.get(keys.SAFETY_EVENTS)) if self.bb.exists(keys.SAFETY_EVENTS) else []
+        halted = bool(events) and events[-1].halted_at is not None
+        if halted and not _moving(cell):
+            self.feedback_message = "motion halted"
+            return Status.SUCCESS
         problems = []
         for label, stop in (("base", cell.base.stop), ("arm", cell.arm.stop), ("screwdriver", cell.screwdriver.abort)):
             try:
                 stop()
             except DeviceError as exc:
                 problems.append(f"{label}: {exc}")
-        events = list(self.bb.get(keys.SAFETY_EVENTS)) if self.bb.exists(keys.SAFETY_EVENTS) else []
-        if events and events[-1].halted_at is None:
+        if events and not halted:
             e = events[-1]
             events[-1] = SafetyEvent(e.source, e.started_at, e.started_tick, self.ctx.clock.now(), self.ctx.tick(),
                                      e.cleared_at, e.message)

@@ -11,11 +11,11 @@ then ``ready``, and runs until Ctrl-C or SIGTERM.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Any
+
+from executive.runner import wait_for_signal
 
 DEFAULT_CELL = "trees/cells/emulated.yaml"
 KINDS = ("mir", "dashboard", "kolver", "station")
@@ -112,18 +112,9 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print("ready", flush=True)
-    done = threading.Event()
-
-    def handler(signum: int, frame: object) -> None:
-        done.set()
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        while not done.wait(0.5):
-            pass
+        wait_for_signal()
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         for e in emus:
             e.stop()
     return 0

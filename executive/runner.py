@@ -78,6 +78,16 @@ def halt_on_signals(stop: StopRequest) -> Iterator[StopRequest]:
             signal.signal(sig, old)
 
 
+def wait_for_signal(poll_s: float = 0.2) -> str:
+    """Block until SIGINT or SIGTERM (for long-running servers: emulators, the station); returns
+    the signal's name."""
+    stop = StopRequest()
+    with halt_on_signals(stop):
+        while not stop:
+            time.sleep(poll_s)
+    return stop.signal_name
+
+
 TickHandler = Callable[[py_trees.trees.BehaviourTree], None]
 
 

@@ -20,11 +20,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
-import threading
 
 import yaml
+
+from executive.runner import wait_for_signal
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -55,15 +55,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         return 1
     print(f"station: serving on {srv.server.server_address[0]}:{srv.port} (cameras {', '.join(hw.camera_names)})",
           flush=True)
-    done = threading.Event()
-    old = {s: signal.signal(s, lambda *_: done.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     srv.start()
     try:
-        while not done.wait(0.5):
-            pass
+        wait_for_signal()
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         srv.stop()
     return 0
 

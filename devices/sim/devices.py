@@ -106,12 +106,18 @@ def _halt(device, command: str) -> None:
     t = device.world.clock.now()
     device.world.stats.halt_times.append(t)
     device.world.log("halt", device.name, command)
+    _cut_motion(device, t, "stopped", "STOPPED")
+
+
+def _cut_motion(device, t: float, why: str, code: str) -> None:
+    """End a sim device's running motion where it is at ``t`` and cancel its job with ``code``
+    (STOPPED by a halt, SUPERSEDED by a newer command)."""
     if device._job is not None:
         device._job.poll()
     if device._motion is not None:
         device._halt_at(t)
         if device._job is not None:
-            device._job.finish(JobState("cancelled", 0.0, f"{device.name}: stopped", "STOPPED"))
+            device._job.finish(JobState("cancelled", 0.0, f"{device.name}: {why}", code))
 
 
 class SimMobileBase:
@@ -188,12 +194,7 @@ class SimMobileBase:
 
     def _settle(self, t: float) -> None:
         """Bring the running job's effect on the pose up to date (a newer command supersedes it)."""
-        if self._job is not None:
-            self._job.poll()
-        if self._motion is not None:
-            self._halt_at(t)
-            if self._job is not None:
-                self._job.finish(JobState("cancelled", 0.0, f"{self.name}: superseded", "SUPERSEDED"))
+        _cut_motion(self, t, "superseded", "SUPERSEDED")
 
     def navigate(self, goal: str) -> Job:
         t = self.world.clock.now()
@@ -372,12 +373,8 @@ class SimArm:
             self._end(pose, q)
 
     def _settle(self, t: float) -> None:
-        if self._job is not None:
-            self._job.poll()
-        if self._motion is not None:
-            self._halt_at(t)
-            if self._job is not None:
-                self._job.finish(JobState("cancelled", 0.0, f"{self.name}: superseded", "SUPERSEDED"))
+        """Bring the running job's effect on the pose up to date (a newer command supersedes it)."""
+        _cut_motion(self, t, "superseded", "SUPERSEDED")
 
     def _refuse(self, command: str, speed: float, acceleration: float) -> Job | None:
         t = self.world.clock.now()

@@ -215,3 +215,13 @@ def test_open_attempt_without_a_result_is_flagged_for_the_operator(tmp_path):
     r = run_tree("assembly_object_1", journal=tmp_path / "j.sqlite", resume=True, session_hook=not_persistent)
     assert r.status == "failure" and r.holes["1"]["result"] == "operator" and r.holes["1"]["attempts"] == 1
     assert "1" not in r.world.screwed and all(h["result"] == "ok" for k, h in r.holes.items() if k != "1")
+
+
+def test_halt_is_commanded_once_per_stop_not_every_tick():
+    """halt_motion ran its stops every tick of a stop: on a real cell an HTTP pause to the MiR and a
+    stopL to the UR every 50 ms for the whole stop. Now: once per stop, per device."""
+    r = run_tree("assembly_object_1", scenario="scenarios/protective_stop_screwing")
+    assert r.ok, r.explain()
+    (stop,) = r.safety_stops
+    assert stop["ticks_to_halt"] == 0
+    assert len(r.world.stats.halt_times) == 2  # base and arm, once, for a stop lasting 160 ticks
