@@ -12,12 +12,8 @@ from typing import Literal
 
 import numpy as np
 from py_trees.common import Status
-
-from behaviours import keys
-from behaviours.compute import start_compute
-from behaviours.context import Context
-from behaviours.device_job import DeviceJob, Step
-from behaviours.frames import (
+from screwdrive.behaviours import keys
+from screwdrive.behaviours.frames import (
     camera_view_pose,
     flange_for,
     hole_target_from_image_mm,
@@ -25,12 +21,15 @@ from behaviours.frames import (
     part_in_ws,
     pose_distance,
 )
-from behaviours.registry import NodeParams, register
-from behaviours.station import resolve_method
-from devices.interfaces import DeviceError
-from perception.geometry import compose, invert
-from perception.holes import HoleDetections, detect_holes
-from perception.registration import register_holes
+from screwdrive.behaviours.framework.compute import start_compute
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.registry import NodeParams, register
+from screwdrive.behaviours.station import resolve_method
+from screwdrive.devices.interfaces import DeviceError
+from screwdrive.perception.geometry import compose, invert
+from screwdrive.perception.holes import HoleDetections, detect_holes
+from screwdrive.perception.registration import register_holes
 
 
 def _have_targets(bb) -> bool:

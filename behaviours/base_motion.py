@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, register
+from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.registry import NodeParams, register
 
 
 @register("navigate", category="base")

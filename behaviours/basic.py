@@ -11,9 +11,8 @@ from typing import Any, Literal
 
 import py_trees
 from py_trees.common import ComparisonExpression, Status
-
-from behaviours.context import Context
-from behaviours.registry import NodeParams, NodeSpec, NoParams
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
 
 _STATUS = {"success": Status.SUCCESS, "failure": Status.FAILURE, "running": Status.RUNNING}
 _OPS = {"eq": operator.eq, "ne": operator.ne, "lt": operator.lt, "le": operator.le, "gt": operator.gt,

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 from py_trees.common import Status
-
-from behaviours import keys
-from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, register
+from screwdrive.behaviours import keys
+from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.registry import NodeParams, register
 
 
 @register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")

@@ -14,15 +14,15 @@ STATION_ESTIMATES = "/station/estimates"  # dict[str, perception StationEstimate
 STATION_POSE = "/station/pose"            # behaviours.results.StationPose: roll/pitch (deg), height (mm), label
 
 ARM_VIEW_POSE = "/arm/view_pose"          # T_B_F: where the flange was sent to take the arm image
-ARM_FRAME = "/arm/frame"                  # devices.interfaces.Frame: the arm camera's image
+ARM_FRAME = "/arm/frame"                  # screwdrive.devices.interfaces.Frame: the arm camera's image
 HOLE_DETECTIONS = "/holes/detections"     # perception HoleDetections (circles in pixels)
 HOLE_REGISTRATION = "/holes/registration"  # perception Registration (CAD holes in the image, plane pose)
 HOLE_TARGETS = "/holes/targets"           # dict[str, T_B_TCP]: where the screwdriver tip must touch each hole
 CURRENT_HOLE = "/holes/current"           # str: the hole being screwed
-HOLE_RESULTS = "/holes/results"           # dict[str, behaviours.results.HoleResult]
+HOLE_RESULTS = "/holes/results"           # dict[str, screwdrive.behaviours.results.HoleResult]
 
 SAFETY_STOPPED = "/safety/stopped"        # bool: a safety stop is active now
 SAFETY_SOURCE = "/safety/source"          # str: 'base_scanner', 'arm_protective_stop', 'arm_emergency_stop', ''
-SAFETY_EVENTS = "/safety/events"          # list[behaviours.results.SafetyEvent]
+SAFETY_EVENTS = "/safety/events"          # list[screwdrive.behaviours.results.SafetyEvent]
 
 ALL = [v for k, v in dict(globals()).items() if k.isupper() and isinstance(v, str) and v.startswith("/")]

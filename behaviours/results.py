@@ -1,4 +1,4 @@
-"""Dataclasses the cycle's behaviours put on the blackboard (see ``behaviours.keys``)."""
+"""Dataclasses the cycle's behaviours put on the blackboard (see ``screwdrive.behaviours.keys``)."""
 
 from __future__ import annotations
 

@@ -17,12 +17,11 @@ from typing import Literal
 
 import py_trees
 from py_trees.common import Status
-
-from behaviours import keys
-from behaviours.context import Context
-from behaviours.registry import NodeParams, attach_ports, register
-from behaviours.results import SafetyEvent
-from devices.interfaces import DeviceError
+from screwdrive.behaviours import keys
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
+from screwdrive.behaviours.results import SafetyEvent
+from screwdrive.devices.interfaces import DeviceError
 
 
 def read_stops(cell) -> dict[str, str]:

@@ -13,14 +13,13 @@ from typing import Literal
 import numpy as np
 import py_trees
 from py_trees.common import Status
-
-from behaviours import keys
-from behaviours.context import Context
-from behaviours.device_job import DeviceJob, Step
-from behaviours.frames import flange_for, offset_along_tool, pose_distance
-from behaviours.registry import NodeParams, attach_ports, register
-from behaviours.results import HoleResult
-from devices.interfaces import DeviceError, JobState
+from screwdrive.behaviours import keys
+from screwdrive.behaviours.frames import flange_for, offset_along_tool, pose_distance
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
+from screwdrive.behaviours.results import HoleResult
+from screwdrive.devices.interfaces import DeviceError, JobState
 
 #: A hole whose verdict is one of these is finished for this cycle.
 FINISHED = ("ok", "nok", "operator")

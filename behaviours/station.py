@@ -13,16 +13,15 @@ from typing import Literal
 import numpy as np
 import py_trees
 from py_trees.common import Status
-
-from behaviours import keys
-from behaviours.compute import start_compute
-from behaviours.context import Context
-from behaviours.device_job import DeviceJob, Step
-from behaviours.registry import NodeParams, attach_ports, register
-from behaviours.results import StationPose
-from devices.interfaces import DeviceError, Job
-from perception.detector import DetectorError, YoloSegDetector
-from perception.station import StationEstimate, StationSettings, estimate_station_pose
+from screwdrive.behaviours import keys
+from screwdrive.behaviours.framework.compute import start_compute
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
+from screwdrive.behaviours.results import StationPose
+from screwdrive.devices.interfaces import DeviceError, Job
+from screwdrive.perception.detector import DetectorError, YoloSegDetector
+from screwdrive.perception.station import StationEstimate, StationSettings, estimate_station_pose
 
 
 @register("capture_station", writes=(keys.STATION_FRAMES,), category="station")

@@ -10,9 +10,8 @@ from typing import Literal
 
 import py_trees
 from py_trees.common import Status
-
-from behaviours.context import Context
-from behaviours.registry import NodeParams, register
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.registry import NodeParams, register
 
 
 @register("timeout", kind="decorator", category="decorator")

@@ -15,17 +15,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-
-from devices.adapters import register_real_devices
-from devices.clock import Clock
-from devices.interfaces import Arm, Camera, MobileBase, Screwdriver, Workstation
-from devices.sim.noise import load_noise_profile
-from devices.sim.scenario import Scenario
-from devices.sim.world import CellGeometry, Marker, SimWorld
-from perception import yamlspec
-from perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
-from perception.part import Part, load_part
-from perception.yamlspec import Mark, Problem, SpecError
+from screwdrive.devices.adapters import register_real_devices
+from screwdrive.devices.clock import Clock
+from screwdrive.devices.interfaces import Arm, Camera, MobileBase, Screwdriver, Workstation
+from screwdrive.devices.sim.noise import load_noise_profile
+from screwdrive.devices.sim.scenario import Scenario
+from screwdrive.devices.sim.world import CellGeometry, Marker, SimWorld
+from screwdrive.perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
+from screwdrive.perception.part import Part, load_part
+from screwdrive.spec import schema as yamlspec
+from screwdrive.spec.schema import Mark, Problem, SpecError
 
 ROLES = ("base", "arm", "screwdriver", "arm_camera", "workstation")
 
@@ -205,7 +204,7 @@ def _sim_world(ctx: BuildContext) -> SimWorld:
 
 
 def _register_sim() -> None:
-    from devices.sim import devices as sd
+    from screwdrive.devices.sim import devices as sd
 
     register_device_type("base", "sim", lambda s, c: sd.SimMobileBase(_sim_world(c)))
     register_device_type("arm", "sim", lambda s, c: sd.SimArm(_sim_world(c)))
@@ -221,7 +220,7 @@ register_real_devices()  # their vendor libraries are imported only when a cell 
 
 
 def default_cell_path() -> Path:
-    from trees import trees_root
+    from screwdrive.trees import trees_root
 
     return trees_root() / "cells" / "sim.yaml"
 
@@ -281,7 +280,7 @@ def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Sc
     scenario's own seed) with the scenario's overrides and faults."""
     path = Path(path) if path is not None else default_cell_path()
     cf = read_cell_file(path)
-    from trees import trees_root
+    from screwdrive.trees import trees_root
 
     if part is None:
         if scenario is not None and scenario.part:

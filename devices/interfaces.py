@@ -6,7 +6,7 @@ device state. A device whose link is down answers commands with a job that repor
 answers queries by raising :class:`DeviceError`, which behaviours map to FAILURE.
 
 Real adapters (UR RTDE, MiR REST, Kolver serial, pypylon, the workstation's Raspberry Pi) and the
-twin in ``devices.sim`` implement these same protocols, so behaviours never know which they drive.
+twin in ``screwdrive.devices.sim`` implement these same protocols, so behaviours never know which they drive.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
-
-from perception.geometry import CameraIntrinsics
+from screwdrive.perception.geometry import CameraIntrinsics
 
 JobStatus = Literal["running", "succeeded", "failed", "cancelled"]
 TERMINAL: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})

@@ -1,6 +1,6 @@
 # An integrator's variant tree (the worked example of the README's "Testing your variant trees"):
 # four holes on its own part file, reusing the shipped subtrees. Outside this checkout, copy
-# trees/subtrees/ beside your tree (python -c "import trees; print(trees.trees_root())" shows
+# trees/subtrees/ beside your tree (python -c "import screwdrive.trees as t; print(t.trees_root())" shows
 # where the installed package keeps them) and change the include paths.
 variant: my_variant
 description: four M4 holes, Kolver program 1, on the twin by default

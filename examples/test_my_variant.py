@@ -1,5 +1,5 @@
 """My variant on the twin: copy this file beside your tree, change the names, run `pytest`."""
-import executive.assertions as sd
+import screwdrive.executive.testing.assertions as sd
 
 
 def test_every_hole_ok(screwdrive):

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-
-from perception.geometry import invert, make_pose, transform_points
+from screwdrive.perception.geometry import invert, make_pose, transform_points
 
 
 def angular_offset(alpha_ws_deg, alpha_cam_deg) -> float:

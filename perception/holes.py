@@ -24,9 +24,8 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
-from perception.geometry import CameraIntrinsics
-from perception.part import Part
+from screwdrive.perception.geometry import CameraIntrinsics
+from screwdrive.perception.part import Part
 
 METHODS = ("paper", "default")
 

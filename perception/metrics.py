@@ -17,8 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from perception import part as _part
+from screwdrive.perception import part as _part
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -110,5 +109,5 @@ def iso9283_position(attained: np.ndarray, reference: np.ndarray) -> PositionSta
 
 
 def max_allowable_misalignment(hole_diameter_mm: float, screw_diameter_mm: float, chamfer_mm: float = 0.0) -> float:
-    """Eq. 25, Delta_max = (D_h - D_s) / 2 (see ``perception.part.max_misalignment_mm``)."""
+    """Eq. 25, Delta_max = (D_h - D_s) / 2 (see ``screwdrive.perception.part.max_misalignment_mm``)."""
     return _part.max_misalignment_mm(hole_diameter_mm, screw_diameter_mm, chamfer_mm)

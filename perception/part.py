@@ -14,9 +14,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-
-from perception import yamlspec
-from perception.yamlspec import Mark, Problem, SpecError
+from screwdrive.spec import schema as yamlspec
+from screwdrive.spec.schema import Mark, Problem, SpecError
 
 Fit = Literal["fine", "medium", "coarse"]
 

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
-from perception.geometry import CameraIntrinsics, make_pose, rotation_angle
+from screwdrive.perception.geometry import CameraIntrinsics, make_pose, rotation_angle
 
 
 @dataclass(frozen=True)

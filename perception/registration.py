@@ -29,11 +29,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
-
-from perception.geometry import CameraIntrinsics
-from perception.holes import HoleDetections
-from perception.part import Part
-from perception.plane_pose import PlanePose, estimate_plane_pose, homography_from_points
+from screwdrive.perception.geometry import CameraIntrinsics
+from screwdrive.perception.holes import HoleDetections
+from screwdrive.perception.part import Part
+from screwdrive.perception.plane_pose import PlanePose, estimate_plane_pose, homography_from_points
 
 METHODS = ("paper", "default")
 

@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-
-from perception.detector import Detection
+from screwdrive.perception.detector import Detection
 
 
 def segment_part(image: np.ndarray, label: str, min_area_fraction: float = 0.002,

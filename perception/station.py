@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
-from perception.detector import Detection
-from perception.holes import to_gray
-from perception.segment import segment_part
+from screwdrive.perception.detector import Detection
+from screwdrive.perception.holes import to_gray
+from screwdrive.perception.segment import segment_part
 
 METHODS = ("paper", "default")
 

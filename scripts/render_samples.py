@@ -11,14 +11,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from devices.cell import load_cell
-from devices.clock import VirtualClock
-from devices.sim.render import ArmRenderOptions, render_arm_view
-from devices.sim.scenario import Fault, Scenario, Trigger
-from perception.geometry import compose, invert
-from perception.part import load_part
-from trees import trees_root
+from screwdrive.devices.cell import load_cell
+from screwdrive.devices.clock import VirtualClock
+from screwdrive.devices.sim.render import ArmRenderOptions, render_arm_view
+from screwdrive.devices.sim.scenario import Fault, Scenario, Trigger
+from screwdrive.perception.geometry import compose, invert
+from screwdrive.perception.part import load_part
+from screwdrive.trees import trees_root
 
 
 def _run_to(clock: VirtualClock, job, step: float = 0.25):

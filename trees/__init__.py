@@ -5,6 +5,12 @@
 
 from __future__ import annotations
 
+if __name__ != "screwdrive.trees":
+    # A checkout's folder imported by its bare name would be a second copy of the package beside
+    # the installed one (two registries, two clocks): only the installed name is allowed.
+    raise ImportError(f"import screwdrive.trees, not {__name__} (install the project: pip install .)")
+
+
 from pathlib import Path
 
 

@@ -1,11 +1,11 @@
-"""A Kolver EDU 2AE/TOP-class controller on a pseudo-terminal pair, for ``devices.kolver``.
+"""A Kolver EDU 2AE/TOP-class controller on a pseudo-terminal pair, for ``screwdrive.devices.adapters.kolver``.
 
 The emulator keeps the master side of ``os.openpty()``; the adapter opens the slave like any
 serial port, by its ``/dev/pts/N`` name or through the fixed symlink ``link`` (default
 ``/tmp/screwdrive-kolver``) that the emulator creates so a cell file can name a stable path.
 The slave is put in raw mode: no echo, no line discipline, like a real RS232 line.
 
-It speaks the adapter's default dialect (``devices.kolver.DEFAULT_COMMANDS`` and
+It speaks the adapter's default dialect (``screwdrive.devices.adapters.kolver.DEFAULT_COMMANDS`` and
 ``DEFAULT_LINE_FORMAT``): ``PSET nn`` -> ``ACK PSET nn``; ``START`` -> after ``tighten_s`` one result
 line ``RESULT <seq> P<nn> T<torque> A<angle> OK|NOK [code]``; ``STOP`` -> ``ACK STOP``.
 

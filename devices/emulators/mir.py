@@ -1,4 +1,4 @@
-"""A loopback MiR100 REST API v2.0.0 emulator: the subset ``devices.mir`` uses, same JSON shapes.
+"""A loopback MiR100 REST API v2.0.0 emulator: the subset ``screwdrive.devices.adapters.mir`` uses, same JSON shapes.
 
 Endpoints (under ``/api/v2.0.0``, Basic auth ``user:sha256hex(password)``, 401 otherwise):
 ``GET/PUT /status``, ``GET /missions``, ``GET/POST/DELETE /mission_queue``,

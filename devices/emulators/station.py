@@ -1,6 +1,6 @@
-"""Emulated workstation hardware for :class:`devices.station_link.StationServer`.
+"""Emulated workstation hardware for :class:`screwdrive.devices.station.link.StationServer`.
 
-The cameras serve images rendered by the twin's renderer (``devices.sim.render``) of the cell
+The cameras serve images rendered by the twin's renderer (``screwdrive.devices.sim.render``) of the cell
 file's part, seated nominally in the gripper, seen from each station camera's nominal pose, so the
 perception chain downstream gets pictures it can measure. Without a cell file they serve a plain
 synthetic test card. Lights and the gripper sensor are flags.
@@ -16,8 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from perception.geometry import CameraIntrinsics, compose, invert
+from screwdrive.perception.geometry import CameraIntrinsics, compose, invert
 
 
 class EmulatedStationHardware:
@@ -48,7 +47,7 @@ class EmulatedStationHardware:
             img = np.zeros((k.height, k.width, 3), np.uint8)
             img[:] = np.linspace(40, 200, k.width, dtype=np.uint8)[None, :, None]
             return img
-        from devices.sim.render import StationRenderOptions, render_station_view
+        from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
 
         K, T_C_P, T_C_G = self._scene["cameras"][camera]
         with self._lock:
@@ -70,9 +69,9 @@ class EmulatedStationHardware:
 
 
 def _scene_from_cell(path: Path) -> dict:
-    from devices.cell import _resolve, read_cell_file
-    from perception.part import load_part
-    from trees import trees_root
+    from screwdrive.devices.cell import _resolve, read_cell_file
+    from screwdrive.perception.part import load_part
+    from screwdrive.trees import trees_root
 
     cf = read_cell_file(path)
     part = load_part(_resolve(path, cf.part, trees_root() / "parts"))

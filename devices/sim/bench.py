@@ -6,11 +6,10 @@ import time
 
 import cv2
 import numpy as np
-
-from devices.sim.render import render_arm_view, render_station_view
-from perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
-from perception.part import load_part
-from trees import trees_root
+from screwdrive.devices.sim.render import render_arm_view, render_station_view
+from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
+from screwdrive.perception.part import load_part
+from screwdrive.trees import trees_root
 
 
 def bench_render(repeats: int = 10) -> dict[str, float]:

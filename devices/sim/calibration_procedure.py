@@ -4,7 +4,7 @@
   (no yaw: a calibration jig), imaged by each station camera at its TRUE pose; the reference
   angle is what a 0.1 deg-resolution digital inclinometer on the top face reads (the true tilt
   rounded to 0.1 deg, paper 4.3.1). The station images come back as pixels: measuring the
-  camera's angle in them (Algorithm 1) is perception's job (``executive.campaign_calibrate``),
+  camera's angle in them (Algorithm 1) is perception's job (``screwdrive.executive.studies.calibrate``),
   since ``devices/sim`` never calls perception algorithms.
 - ``tcp_observations`` (eqs. 11-12): N target points on a plate in the workstation. For each, the
   arm is at a view pose above it; the TRUE camera sees the point (``p_c``, with a measurement
@@ -25,10 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-
-from devices.sim.render import StationRenderOptions, render_station_view
-from devices.sim.world import SimWorld
-from perception.geometry import compose, invert, make_pose, pose_from_euler
+from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
+from screwdrive.devices.sim.world import SimWorld
+from screwdrive.perception.geometry import compose, invert, make_pose, pose_from_euler
 
 INCLINOMETER_RESOLUTION_DEG = 0.1  # paper Sec. 4.3.1
 CAMERA_POINT_SIGMA_MM = (0.004, 0.004, 0.04)  # lateral, lateral, depth (see the module docstring)

@@ -1,4 +1,4 @@
-"""Sim devices: the ``devices.interfaces`` protocols acting on a :class:`SimWorld` over its clock.
+"""Sim devices: the ``screwdrive.devices.interfaces`` protocols acting on a :class:`SimWorld` over its clock.
 
 Every command returns a job at once. A job's state is a closed-form function of the clock and
 the world's fault intervals (motion time = elapsed time minus time halted by the base scanners),
@@ -12,8 +12,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
-
-from devices.interfaces import (
+from screwdrive.devices.interfaces import (
     ArmSafety,
     BaseState,
     DeviceError,
@@ -24,9 +23,9 @@ from devices.interfaces import (
     TighteningResult,
     failed_job,
 )
-from devices.sim.render import ArmRenderOptions, StationRenderOptions, render_arm_view, render_station_view
-from devices.sim.world import INF, AttemptTruth, SimWorld, planar_pose
-from perception.geometry import CameraIntrinsics, compose, invert, make_pose, rotation_angle
+from screwdrive.devices.sim.render import ArmRenderOptions, StationRenderOptions, render_arm_view, render_station_view
+from screwdrive.devices.sim.world import INF, AttemptTruth, SimWorld, planar_pose
+from screwdrive.perception.geometry import CameraIntrinsics, compose, invert, make_pose, rotation_angle
 
 LINK_DOWN = "LINK_DOWN"
 
@@ -499,7 +498,7 @@ class SimScrewdriver:
         self._last: TighteningResult | None = None
         self._job: SimJob | None = None
         self._running = False
-        self._pending: dict | None = None  # the running tightening, for devices.sim.state (crash persistence)
+        self._pending: dict | None = None  # the running tightening, for sim.state (crash persistence)
 
     def _dropped(self) -> bool:
         return self.world.dropped(self.name, self.world.clock.now())

@@ -1,6 +1,6 @@
 """The twin's noise profile: one YAML file (``noise_profile.yaml``) with the source of every number.
 
-Loaded with ``perception.yamlspec`` so a bad file (or a scenario's override) is reported as
+Loaded with ``screwdrive.spec.schema`` so a bad file (or a scenario's override) is reported as
 ``path:line:col``. A scenario may override any entry with a partial mapping; the override is merged
 into the profile's YAML before checking, so its errors point into the scenario file.
 """
@@ -12,9 +12,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-
-from perception import yamlspec
-from perception.yamlspec import LDict, Mark, Problem, SpecError
+from screwdrive.spec import schema as yamlspec
+from screwdrive.spec.schema import LDict, Mark, Problem, SpecError
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent / "noise_profile.yaml"
 

@@ -1,6 +1,6 @@
 """Synthetic camera images of the part, with their ground truth.
 
-Two views, both pinhole projections of the CAD part (``perception.part``) through a true pose:
+Two views, both pinhole projections of the CAD part (``screwdrive.perception.part``) through a true pose:
 
 - the arm camera (Basler ace 2 class, 2448x2048, grey) looking down at the screwing surface
   under a ring light: bright machined metal, dark bores with a lighter chamfer ring, screw heads
@@ -30,9 +30,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from scipy.special import ndtri
-
-from perception.geometry import CameraIntrinsics, make_pose, transform_points
-from perception.part import Part
+from screwdrive.perception.geometry import CameraIntrinsics, make_pose, transform_points
+from screwdrive.perception.part import Part
 
 # ---------------------------------------------------------------------------------------------
 # Options and truth

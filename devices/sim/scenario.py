@@ -13,7 +13,7 @@ null). Phases are detected from what the sim devices are doing, not from what th
 ``occurrence`` counts the starts of that phase (1 = the first time it starts).
 
 ``expect:`` (optional) says what a correct tree does under the scenario; ``screwdrive test`` and
-``executive.assertions.check`` compare a run with it. Without it a run must succeed with every
+``screwdrive.executive.testing.assertions.check`` compare a run with it. Without it a run must succeed with every
 hole OK (and, always, no double screw and no motion during a stop). The twin itself ignores it.
 """
 
@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from perception import yamlspec
-from perception.yamlspec import Mark, Problem, SpecError
+from screwdrive.spec import schema as yamlspec
+from screwdrive.spec.schema import Mark, Problem, SpecError
 
 Phase = Literal["navigating", "docking", "arm_moving", "tightening", "capturing"]
 FaultKind = Literal["base_safety_stop", "arm_protective_stop", "device_drop", "device_slow", "nok", "glare",
@@ -110,7 +110,7 @@ class DockingOverride:
 
 @dataclass(frozen=True)
 class Expectation:
-    """What a correct tree does under a scenario (checked by ``executive.assertions.check``).
+    """What a correct tree does under a scenario (checked by ``screwdrive.executive.testing.assertions.check``).
 
     ``holes_ok: all`` means every hole not named in ``nok``; a list names the holes that must be OK.
     ``nok`` maps a hole to the attempts after which it must be recorded NOK; ``attempts`` maps a

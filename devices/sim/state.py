@@ -35,9 +35,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from devices.interfaces import TighteningResult
-from devices.sim.world import AttemptTruth, Event, WorldStats
+from screwdrive.devices.interfaces import TighteningResult
+from screwdrive.devices.sim.world import AttemptTruth, Event, WorldStats
 
 FORMAT = "screwdrive-sim-state"
 VERSION = 1

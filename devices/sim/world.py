@@ -17,12 +17,11 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-
-from devices.clock import Clock, VirtualClock
-from devices.sim.noise import NoiseProfile
-from devices.sim.scenario import Fault, Scenario
-from perception.geometry import CameraIntrinsics, compose, invert, make_pose, pose_from_euler
-from perception.part import Part
+from screwdrive.devices.clock import Clock, VirtualClock
+from screwdrive.devices.sim.noise import NoiseProfile
+from screwdrive.devices.sim.scenario import Fault, Scenario
+from screwdrive.perception.geometry import CameraIntrinsics, compose, invert, make_pose, pose_from_euler
+from screwdrive.perception.part import Part
 
 STREAMS = ("placement", "docking", "calibration", "arm", "arm_camera", "c1", "c2", "screwdriver")
 INF = math.inf
@@ -161,7 +160,7 @@ class SimWorld:
         self.screwed: set[str] = set(self.scenario.screwed_holes)
         self.phase_starts: dict[str, list[float]] = {}
         self.faults = [FaultState(f) for f in self.scenario.faults]
-        self.on_change: list = []  # called when physical state changes at once (devices.sim.state saves)
+        self.on_change: list = []  # called when physical state changes at once (screwdrive.devices.sim.state saves)
         for fs in self.faults:
             if fs.fault.at.time is not None:
                 fs.start = fs.fault.at.time
@@ -246,7 +245,7 @@ class SimWorld:
 
     def changed(self) -> None:
         """A device changed physical state that must survive a crash now (a tightening started or
-        ended): listeners (``devices.sim.state.SimStateStore``) persist it before anything else runs."""
+        ended): listeners (``screwdrive.devices.sim.state.SimStateStore``) persist it before anything else runs."""
         for listener in self.on_change:
             listener()
 

@@ -1,10 +1,9 @@
-"""The cycle's geometry (behaviours.frames): view pose, tool targets, offsets."""
+"""The cycle's geometry (screwdrive.behaviours.frames): view pose, tool targets, offsets."""
 
 from __future__ import annotations
 
 import numpy as np
-
-from behaviours.frames import (
+from screwdrive.behaviours.frames import (
     camera_view_pose,
     flange_for,
     hole_target_from_image_mm,
@@ -13,7 +12,7 @@ from behaviours.frames import (
     part_in_ws,
     pose_distance,
 )
-from perception.geometry import compose, invert, make_pose, pose_from_euler
+from screwdrive.perception.geometry import compose, invert, make_pose, pose_from_euler
 
 
 def test_view_pose_looks_along_the_tilted_normal_at_the_standoff():

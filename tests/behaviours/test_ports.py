@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from executive.session import compile_only
+from screwdrive.executive.run.session import compile_only
 
 
 @pytest.mark.parametrize("variant", ["assembly_object_1", "assembly_object_2"])

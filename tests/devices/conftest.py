@@ -1,11 +1,14 @@
-"""Fixtures for the device tests."""
+"""Fixtures of the device tests."""
 
 from __future__ import annotations
 
 import pytest
-from _simhelp import make_cell
 
 
 @pytest.fixture
-def cell_clock():
-    return make_cell()
+def closing():
+    """Collects adapters/emulators and stops them after the test."""
+    things = []
+    yield things.append
+    for t in reversed(things):
+        (getattr(t, "close", None) or t.stop)()

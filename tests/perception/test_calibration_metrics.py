@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-
-from perception import metrics
-from perception.calibration import angular_offset, calibrate_camera_tcp
-from perception.geometry import invert, make_pose, transform_points
-from perception.part import max_misalignment_mm
+from screwdrive.perception import metrics
+from screwdrive.perception.calibration import angular_offset, calibrate_camera_tcp
+from screwdrive.perception.geometry import invert, make_pose, transform_points
+from screwdrive.perception.part import max_misalignment_mm
 
 
 def test_angular_offset_eq10():

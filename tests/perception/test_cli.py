@@ -7,11 +7,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from screwdrive.executive.cli.vision import perceive as perceive_cli
+from screwdrive.perception.part import load_part
+from screwdrive.trees import trees_root
 
-from executive import perceive_cli
-from perception.part import load_part
-from tests.perception.synth import hole_plate, pattern_to_image, station_box
-from trees import trees_root
+from tests.support.synth import hole_plate, pattern_to_image, station_box
 
 PART = str(trees_root() / "parts/assembly_object_1.yaml")
 

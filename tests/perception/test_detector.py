@@ -5,9 +5,8 @@ import pytest
 
 onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
-
-from perception.detector import DetectorError, YoloSegDetector  # noqa: E402
-from perception.metrics import box_iou, mask_iou  # noqa: E402
+from screwdrive.perception.detector import DetectorError, YoloSegDetector  # noqa: E402
+from screwdrive.perception.metrics import box_iou, mask_iou  # noqa: E402
 
 S = 320  # model input
 

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-
-from perception.geometry import CameraIntrinsics
-from perception.part import load_part
-from perception.plane_pose import estimate_plane_pose
-from trees import trees_root
+from screwdrive.perception.geometry import CameraIntrinsics
+from screwdrive.perception.part import load_part
+from screwdrive.perception.plane_pose import estimate_plane_pose
+from screwdrive.trees import trees_root
 
 
 def test_pose_from_four_collinear_holes_and_one_more():

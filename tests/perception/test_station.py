@@ -2,16 +2,16 @@
 
 import numpy as np
 import pytest
+from screwdrive.perception.station import StationSettings, estimate_station_pose, fit_line_robust
 
-from perception.station import StationSettings, estimate_station_pose, fit_line_robust
-from tests.perception.synth import station_box
+from tests.support.synth import station_box
 
 
 class _Truth:
     """A detector that returns the synthetic truth."""
 
     def __init__(self, mask, box):
-        from perception.detector import Detection
+        from screwdrive.perception.detector import Detection
 
         self.d = Detection("box", 1.0, box, mask)
 

@@ -1,0 +1,78 @@
+"""Registers the real adapters' device types with ``screwdrive.devices.cell`` (idempotent).
+
+=========== ============== =========================================
+role        type           adapter
+=========== ============== =========================================
+base        mir_rest       :class:`screwdrive.devices.adapters.mir.MirBase`
+arm         ur_rtde        :class:`screwdrive.devices.adapters.ur.UrArm`
+screwdriver kolver_serial  :class:`screwdrive.devices.adapters.kolver.KolverSerial`
+screwdriver kolver_io      :class:`screwdrive.devices.adapters.kolver.KolverIO` (I/O of the device named by ``arm:``)
+arm_camera  pylon          :class:`screwdrive.devices.adapters.cameras.PylonCamera`
+arm_camera  opencv         :class:`screwdrive.devices.adapters.cameras.OpenCVCamera`
+workstation station_tcp    :class:`screwdrive.devices.station.link.StationClient`
+=========== ============== =========================================
+
+Each device entry's settings are under ``options:``. Camera intrinsics come from the cell file's
+``calibration`` (``arm_camera``, ``stations``), not from the options. Imports of the vendor
+libraries happen inside the adapters, so registering costs nothing when a cell does not use them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _opts(spec: Any) -> dict:
+    return {k: v for k, v in dict(spec.options or {}).items()}
+
+
+def register_real_devices() -> None:
+    from screwdrive.devices.cell import register_device_type
+
+    def base(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.mir import make_mir_rest
+
+        return make_mir_rest("base", _opts(spec), ctx.clock)
+
+    def arm(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.ur import make_ur_rtde
+
+        return make_ur_rtde("arm", _opts(spec), ctx.clock)
+
+    def kolver_serial(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.kolver import make_kolver_serial
+
+        return make_kolver_serial("screwdriver", _opts(spec), ctx.clock)
+
+    def kolver_io(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.kolver import make_kolver_io
+
+        opts = _opts(spec)
+        io = ctx.built.get(opts.get("arm", "arm"))
+        if io is None or not hasattr(io, "set_digital_output"):
+            raise ValueError("kolver_io needs an arm with digital I/O (type ur_rtde) in the same cell")
+        return make_kolver_io("screwdriver", opts, ctx.clock, io=io)
+
+    def pylon(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.cameras import make_pylon
+
+        return make_pylon("arm_camera", _opts(spec), ctx.clock, ctx.cell.calibration.arm_camera.intrinsics)
+
+    def opencv(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.adapters.cameras import make_opencv
+
+        return make_opencv("arm_camera", _opts(spec), ctx.clock, ctx.cell.calibration.arm_camera.intrinsics)
+
+    def station(spec: Any, ctx: Any) -> Any:
+        from screwdrive.devices.station.link import make_station_tcp
+
+        k = {n: s.intrinsics.intrinsics for n, s in ctx.cell.calibration.stations.items()}
+        return make_station_tcp("workstation", _opts(spec), ctx.clock, intrinsics=k)
+
+    register_device_type("base", "mir_rest", base)
+    register_device_type("arm", "ur_rtde", arm)
+    register_device_type("screwdriver", "kolver_serial", kolver_serial)
+    register_device_type("screwdriver", "kolver_io", kolver_io)
+    register_device_type("arm_camera", "pylon", pylon)
+    register_device_type("arm_camera", "opencv", opencv)
+    register_device_type("workstation", "station_tcp", station)

@@ -1,0 +1,366 @@
+"""MiR100 mobile base through its REST API v2.0.0 (``mir_rest`` in a cell file).
+
+Protocol calls <-> :class:`screwdrive.devices.interfaces.MobileBase`:
+
+- ``navigate(goal)``  -> ``GET /missions`` (name -> guid, cached), ``PUT /status {"state_id": 3}`` if
+  paused, ``POST /mission_queue {"mission_id": guid}``, then ``GET /mission_queue/{id}`` every
+  ``poll_s`` until ``Done`` (succeeded) or ``Aborted`` (failed, with the robot's error text).
+- ``dock(marker)``    -> the same with the cell file's ``dock_mission`` and a mission parameter
+  ``{"id": dock_parameter, "value": marker}``: on a MiR, docking is a mission whose docking
+  action has the marker as a parameter.
+- ``undock()``        -> the ``undock_mission``.
+- ``stop()``          -> ``PUT /status {"state_id": 4}`` (pause).
+- ``clear_error()``   -> ``PUT /status {"clear_error": true}`` then ready (only if a tree asks).
+- ``state()``/``pose()`` read the last ``GET /status`` of a background poller (``state_id``,
+  ``position {x, y, orientation deg}``, ``errors``); they never touch the network.
+
+All HTTP goes through ``http.client`` with a timeout on every request, on the adapter's worker
+threads. Authorization is ``Basic base64(user:sha256hex(password))`` as the MiR expects.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import http.client
+import json
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from screwdrive.devices.adapters.worker import ThreadJob, Worker
+from screwdrive.devices.interfaces import BaseState, DeviceError, Job, failed_job
+
+log = logging.getLogger(__name__)
+
+API = "/api/v2.0.0"
+
+# state_id -> BaseState.mode (facts.md: MiR state ids)
+STATE_MODES: dict[int, str] = {
+    1: "starting", 2: "shutting_down", 3: "ready", 4: "paused", 5: "executing", 6: "aborted",
+    7: "ready", 8: "docked", 9: "docking", 10: "emergency_stop", 11: "manual_control", 12: "error",
+}
+READY, PAUSE, EMERGENCY_STOP, ERROR = 3, 4, 10, 12
+
+
+@dataclass(frozen=True)
+class MirConfig:
+    """Cell-file settings of a ``mir_rest`` base."""
+
+    host: str = "192.168.12.20"
+    port: int = 80
+    user: str = "distributor"
+    password: str | None = None
+    password_sha256: str | None = None  # give the hash instead of the password to keep it out of files
+    password_env: str | None = None  # or read the password from this environment variable
+    timeout_s: float = 2.0  # every HTTP request
+    poll_s: float = 0.25  # status poller and mission polling period
+    mission_timeout_s: float = 300.0
+    missions: dict[str, str] = field(default_factory=dict)  # goal name -> mission name (default: same)
+    dock_mission: str = "Dock"
+    dock_parameter: str = "marker"
+    undock_mission: str = "Undock"
+    stale_s: float = 3.0  # status older than this while polls fail -> queries raise
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MirConfig:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(d) - known - {"type"}
+        if unknown:
+            raise ValueError(f"mir_rest: unknown setting(s) {', '.join(sorted(unknown))}")
+        kw = {k: v for k, v in d.items() if k in known}
+        if "missions" in kw:
+            kw["missions"] = dict(kw["missions"] or {})
+        if kw.get("password_env") and not kw.get("password"):
+            kw["password"] = os.environ.get(kw["password_env"])
+        return cls(**kw)
+
+
+def auth_header(user: str, password: str | None = None, password_sha256: str | None = None) -> str:
+    """``Basic base64(user:sha256hex(password))``: the MiR stores and compares the hash."""
+    digest = password_sha256 or hashlib.sha256((password or "").encode()).hexdigest()
+    return "Basic " + base64.b64encode(f"{user}:{digest}".encode()).decode()
+
+
+class MirHttp:
+    """One HTTP request per call (a fresh connection each time: a dropped robot cannot leave a
+    half-dead keep-alive socket behind). Raises DeviceError with a technician-readable message."""
+
+    def __init__(self, device: str, cfg: MirConfig) -> None:
+        self.device, self.cfg = device, cfg
+        self._headers = {
+            "Authorization": auth_header(cfg.user, cfg.password, cfg.password_sha256),
+            "Content-Type": "application/json",
+            "Accept-Language": "en_US",
+        }
+
+    def request(self, method: str, path: str, body: Any = None) -> Any:
+        where = f"{self.cfg.host}:{self.cfg.port}"
+        conn = http.client.HTTPConnection(self.cfg.host, self.cfg.port, timeout=self.cfg.timeout_s)
+        try:
+            payload = None if body is None else json.dumps(body).encode()
+            conn.request(method, API + path, body=payload, headers=self._headers)
+            resp = conn.getresponse()
+            raw = resp.read()
+        except ConnectionRefusedError:
+            raise DeviceError(self.device, "unreachable",
+                              f"connection refused at {where}: is the robot on and the address right?") from None
+        except TimeoutError:
+            raise DeviceError(self.device, "timeout",
+                              f"no reply from {where} within {self.cfg.timeout_s:g} s ({method} {path})") from None
+        except OSError as exc:
+            raise DeviceError(self.device, "unreachable", f"network error talking to {where}: {exc}") from None
+        except http.client.HTTPException as exc:
+            raise DeviceError(self.device, "protocol", f"bad HTTP reply from {where}: {exc!r}") from None
+        finally:
+            conn.close()
+        if resp.status == 401:
+            raise DeviceError(self.device, "auth", f"the robot refused user {self.cfg.user!r} (401): check user and "
+                                                   "password in the cell file")
+        if resp.status >= 400:
+            raise DeviceError(self.device, "http_error" if resp.status < 500 else "server_error",
+                              f"{method} {path} answered {resp.status}: {_error_text(raw)}")
+        if not raw:
+            return None
+        try:
+            return json.loads(raw)
+        except ValueError:
+            raise DeviceError(self.device, "protocol", f"{method} {path}: reply is not JSON: {raw[:80]!r}") from None
+
+
+def _error_text(raw: bytes) -> str:
+    try:
+        d = json.loads(raw)
+        if isinstance(d, dict):
+            return str(d.get("error_human") or d.get("message") or d)
+    except ValueError:
+        pass
+    return raw[:120].decode(errors="replace") or "(empty)"
+
+
+def _describe_errors(status: dict) -> str:
+    errs = status.get("errors") or []
+    return "; ".join(f"{e.get('module', '?')}: {e.get('description', '?')} (code {e.get('code', '?')})"
+                     for e in errs if isinstance(e, dict))
+
+
+class MirBase:
+    """A MiR100 behind :class:`screwdrive.devices.interfaces.MobileBase`. Construction returns at once; the
+    status poller connects in the background and ``state()`` says ``connecting`` until it does."""
+
+    def __init__(self, name: str, cfg: MirConfig, clock: Any = None) -> None:
+        self.name, self.cfg, self.clock = name, cfg, clock
+        self.http = MirHttp(name, cfg)
+        self._worker = Worker(name, threads=3)
+        self._lock = threading.Lock()
+        self._status: dict | None = None
+        self._status_t = 0.0
+        self._link_error: DeviceError | None = None
+        self._mission_ids: dict[str, str] = {}
+        self._at_goal: str | None = None
+        self._docked: str | None = None
+        self._stop = threading.Event()
+        self._poller = threading.Thread(target=self._poll_loop, name=f"screwdrive-{name}-status", daemon=True)
+        self._poller.start()
+
+    # -- status poller -------------------------------------------------------------------------
+    def _poll_loop(self) -> None:
+        while not self._stop.is_set():
+            self.refresh()
+            self._stop.wait(self.cfg.poll_s)
+
+    def refresh(self) -> dict | None:
+        """One ``GET /status`` (worker/poller threads only); remembers the result or the fault."""
+        try:
+            st = self.http.request("GET", "/status")
+            if not isinstance(st, dict) or "state_id" not in st:
+                raise DeviceError(self.name, "protocol", f"/status without state_id: {str(st)[:80]}")
+        except DeviceError as exc:
+            with self._lock:
+                self._link_error = exc
+            return None
+        with self._lock:
+            self._status, self._status_t, self._link_error = st, time.monotonic(), None
+            if st.get("state_id") == 8 and self._docked is None:
+                self._docked = "?"  # docked by someone else: we do not know the marker
+        return st
+
+    def _snapshot(self) -> dict:
+        with self._lock:
+            st, t, err = self._status, self._status_t, self._link_error
+        if err is not None and (st is None or time.monotonic() - t > self.cfg.stale_s):
+            raise err
+        if st is None:
+            raise DeviceError(self.name, "connecting", f"no status yet from {self.cfg.host}:{self.cfg.port}")
+        return st
+
+    # -- queries -------------------------------------------------------------------------------
+    def state(self) -> BaseState:
+        try:
+            st = self._snapshot()
+        except DeviceError as exc:
+            if exc.fault == "connecting":
+                return BaseState(mode="connecting", message=exc.message)
+            raise
+        sid = int(st.get("state_id", 0))
+        mode = STATE_MODES.get(sid, f"state_{sid}")
+        text = st.get("state_text", "")
+        errors = _describe_errors(st)
+        with self._lock:
+            at_goal, docked = self._at_goal, self._docked
+        return BaseState(mode=mode, at_goal=at_goal, docked_marker=docked,
+                         safety_stop=sid == EMERGENCY_STOP,
+                         message="; ".join(x for x in (f"{text} (state {sid})", errors) if x))
+
+    def pose(self) -> np.ndarray:
+        st = self._snapshot()
+        p = st.get("position") or {}
+        try:
+            x, y, th = float(p["x"]), float(p["y"]), np.radians(float(p["orientation"]))
+        except (KeyError, TypeError, ValueError):
+            raise DeviceError(self.name, "protocol", f"/status position unreadable: {p!r}") from None
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+        T[0, 3], T[1, 3] = x, y
+        return T
+
+    def _current_pose(self) -> np.ndarray:
+        # The twin's SimArmCamera reads its base through this name; with a real base beside sim
+        # cameras (emulated.yaml) it gets the MiR's reported pose. Remove once the twin uses pose().
+        return self.pose()
+
+    def is_docked(self, marker: str) -> bool:
+        with self._lock:
+            return self._docked == marker
+
+    # -- commands ------------------------------------------------------------------------------
+    def navigate(self, goal: str) -> Job:
+        mission = self.cfg.missions.get(goal, goal)
+        return self._mission_job(f"navigate to {goal}", mission, [], after=("goal", goal))
+
+    def dock(self, marker: str) -> Job:
+        params = [{"id": self.cfg.dock_parameter, "value": marker, "input_name": None}]
+        return self._mission_job(f"dock to {marker}", self.cfg.dock_mission, params, after=("dock", marker))
+
+    def undock(self) -> Job:
+        return self._mission_job("undock", self.cfg.undock_mission, [], after=("undock", None))
+
+    def stop(self) -> None:
+        self._worker.submit_quiet(lambda: self.http.request("PUT", "/status", {"state_id": PAUSE}), "pause")
+
+    def clear_error(self) -> Job:
+        """Clear the robot's error and set it ready: only when the tree's policy says so."""
+        job = ThreadJob(self.name, "clear error", self._worker)
+
+        def work(j: ThreadJob) -> None:
+            self.http.request("PUT", "/status", {"clear_error": True})
+            self.http.request("PUT", "/status", {"state_id": READY})
+            st = self.refresh() or {}
+            if st.get("state_id") in (EMERGENCY_STOP, ERROR):
+                j.fail("fault", f"still {st.get('state_text', st.get('state_id'))} after clearing: "
+                                f"{_describe_errors(st) or 'release the emergency stop first'}")
+            else:
+                j.succeed("error cleared, ready")
+
+        return self._worker.run_job(job, work)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._worker.close()
+
+    # -- mission machinery ---------------------------------------------------------------------
+    def _mission_guid(self, name: str) -> str:
+        with self._lock:
+            guid = self._mission_ids.get(name)
+        if guid:
+            return guid
+        missions = self.http.request("GET", "/missions")
+        if not isinstance(missions, list):
+            raise DeviceError(self.name, "protocol", "/missions is not a list")
+        found = {m.get("name"): m.get("guid") for m in missions if isinstance(m, dict)}
+        with self._lock:
+            self._mission_ids.update({k: v for k, v in found.items() if k and v})
+        if name not in found:
+            raise DeviceError(self.name, "no_mission",
+                              f"the robot has no mission named {name!r} (it has: {', '.join(sorted(map(str, found)))})")
+        return found[name]
+
+    def _mission_job(self, what: str, mission: str, params: list, after: tuple[str, str | None]) -> Job:
+        if self._stop.is_set():
+            return failed_job(self.name, "closed", "adapter is closed")
+        queue_id: dict[str, int] = {}
+
+        def on_cancel() -> None:
+            # Pause first (stops motion now), then drop what is queued so it cannot resume later.
+            self.http.request("PUT", "/status", {"state_id": PAUSE})
+            self.http.request("DELETE", "/mission_queue")
+
+        job = ThreadJob(self.name, what, self._worker, on_cancel=on_cancel)
+
+        def work(j: ThreadJob) -> None:
+            guid = self._mission_guid(mission)
+            j.check_cancelled()
+            st = self.refresh()
+            if st is None:
+                self._snapshot()  # raises the link fault
+            sid = st.get("state_id")
+            if sid == EMERGENCY_STOP:
+                j.fail("emergency_stop", f"{what}: base is in emergency stop; release it, then clear")
+                return
+            if sid == ERROR:
+                j.fail("fault", f"{what}: base is in error: {_describe_errors(st) or st.get('state_text')}")
+                return
+            with self._lock:
+                self._at_goal = None
+                if after[0] != "dock":
+                    self._docked = None
+            if sid == PAUSE:  # paused by our own stop(): resuming is part of the new command
+                self.http.request("PUT", "/status", {"state_id": READY})
+            body = {"mission_id": guid}
+            if params:
+                body["parameters"] = params
+            queued = self.http.request("POST", "/mission_queue", body)
+            if not isinstance(queued, dict) or "id" not in queued:
+                raise DeviceError(self.name, "protocol", f"POST /mission_queue gave no id: {str(queued)[:80]}")
+            queue_id["id"] = int(queued["id"])
+            j.running(f"{what}: mission {mission!r} queued as {queue_id['id']}", 0.05)
+            deadline = time.monotonic() + self.cfg.mission_timeout_s
+            while not j.wait_cancelled(self.cfg.poll_s):
+                entry = self.http.request("GET", f"/mission_queue/{queue_id['id']}")
+                state = (entry or {}).get("state", "?")
+                st = self.refresh() or {}
+                if st.get("state_id") == EMERGENCY_STOP:
+                    self.http.request("DELETE", f"/mission_queue/{queue_id['id']}")
+                    j.fail("emergency_stop", f"{what}: emergency stop during the mission")
+                    return
+                if state == "Done":
+                    with self._lock:
+                        if after[0] == "goal":
+                            self._at_goal = after[1]
+                        elif after[0] == "dock":
+                            self._docked = after[1]
+                        else:
+                            self._docked = None
+                    j.succeed(f"{what}: done")
+                    return
+                if state == "Aborted":
+                    why = (entry or {}).get("message") or _describe_errors(st) or "no reason given"
+                    j.fail("aborted", f"{what}: the robot aborted mission {mission!r}: {why}")
+                    return
+                progress = 0.1 if state == "Pending" else 0.5
+                j.running(f"{what}: {state.lower()} ({st.get('state_text', '')})", progress)
+                if time.monotonic() > deadline:
+                    self.http.request("PUT", "/status", {"state_id": PAUSE})
+                    j.fail("timeout", f"{what}: not done after {self.cfg.mission_timeout_s:g} s")
+                    return
+
+        return self._worker.run_job(job, work)
+
+
+def make_mir_rest(name: str, config: dict, clock: Any = None) -> MirBase:
+    """Cell-file factory for ``type: mir_rest``."""
+    return MirBase(name, MirConfig.from_dict(config), clock)

@@ -1,0 +1,182 @@
+"""Everything one run needs, assembled from a variant file: the checked tree, part, cell, clock,
+journal and context — and closed again in one place."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import py_trees
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.devices.cell import Cell, load_cell, read_cell_file
+from screwdrive.devices.clock import Clock, VirtualClock, WallClock
+from screwdrive.devices.sim.scenario import Scenario, load_scenario
+from screwdrive.executive.journal import Journal, JournalError
+from screwdrive.executive.run.runner import Runner, RunResult
+from screwdrive.executive.tree.loader import Variant, build_tree, load_variant
+from screwdrive.perception.part import Part, load_part
+from screwdrive.spec.schema import Mark, Problem, SpecError
+from screwdrive.trees import trees_root
+
+DEFAULT_CELL = "cells/sim.yaml"
+
+
+def resolve_tree_path(arg: str | Path) -> Path:
+    """A file given as a path, or as the name of a shipped one (``assembly_object_1``,
+    ``cells/emulated``, ``scenarios/nok_retry``)."""
+    p = Path(arg)
+    if p.exists():
+        return p
+    for candidate in (trees_root() / p, trees_root() / f"{p}.yaml"):
+        if candidate.is_file():
+            return candidate
+    return p  # the loader reports "file not found" at this path
+
+
+def default_out_dir(variant: str, seed: int) -> Path:
+    return Path("runs") / f"{variant}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
+
+
+@dataclass
+class Session:
+    variant: Variant
+    ctx: Context
+    tree: py_trees.trees.BehaviourTree
+    clock: Clock
+    rate_hz: float
+    cell_path: Path
+    seed: int
+    cell: Cell
+    part: Part
+    journal: Journal
+    scenario: Scenario | None = None
+    resumed: bool = False
+    out_dir: Path | None = None
+    nothing_to_resume: bool = False  # --resume found the journal's last cycle already finished
+    _executor: Any = field(default=None, repr=False)
+    sim_state: Any = None  # screwdrive.devices.sim.state.SimStateStore with --sim-state (issue 9), else None
+
+    @property
+    def world(self):
+        return self.cell.world
+
+    def execute(self, runner: Runner, setup_timeout: float = 15.0) -> RunResult:
+        """Set the tree up, run it to the end with ``runner``, shut it down. The one place a session
+        is run (the CLI adds signal handling around it, the harness does not)."""
+        if self.nothing_to_resume:
+            return RunResult("success", 0, 0.0, 0.0,
+                             f"cycle #{self.journal.cycle_id} had already finished successfully: nothing to resume")
+        try:
+            self.tree.setup(timeout=setup_timeout)
+            return runner.run()
+        finally:
+            self.tree.shutdown()
+
+    def close(self, status: str, message: str = "") -> None:
+        """Record the cycle's end in the journal and release threads and files."""
+        if not self.nothing_to_resume:
+            self.journal.finish_cycle(status, message)
+        self.journal.close()
+        if self.sim_state is not None:  # issue 9: the twin's last physical state on disk
+            self.sim_state.save()
+        self.cell.close()
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
+    if cell_arg:
+        return resolve_tree_path(cell_arg)
+    return variant.cell or trees_root() / DEFAULT_CELL
+
+
+def _operator_ack(cell: Cell):
+    """Operator acknowledgements: the twin's scenario on a simulated cell. A real cell's come
+    from the workstation (its acknowledge button) when its link offers one."""
+    world = cell.world
+    if world is not None:
+        return lambda since: any(since <= t <= cell.clock.now() for t in world.ack_times())
+    station_ack = getattr(cell.workstation, "operator_acknowledged", None)
+    if callable(station_ack):
+        return station_ack
+    return lambda since: False
+
+
+def make_clock(cell_file, cell_path: Path) -> Clock:
+    """The run's one clock. Virtual time needs every device simulated: a real adapter (or an
+    emulator behind one) lives in real time."""
+    all_sim = all(spec.type == "sim" for spec in cell_file.devices.values())
+    if cell_file.clock == "virtual" and not all_sim:
+        real = ", ".join(f"{role} ({spec.type})" for role, spec in cell_file.devices.items() if spec.type != "sim")
+        raise SpecError([Problem(Mark(str(cell_path), 1, 1),
+                                 f"clock: virtual, but {real} run in real time; use clock: auto or wall")])
+    if cell_file.clock == "wall" or not all_sim:
+        return WallClock()
+    return VirtualClock()
+
+
+def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
+                 overrides: dict[str, Any] | None = None, rate_hz: float | None = None,
+                 scenario: str | Path | Scenario | None = None, journal: str | Path | None = None,
+                 resume: bool = False, out_dir: str | Path | None = None,
+                 sim_state: str | Path | None = None) -> Session:
+    """Check the variant, load part, cell (and the twin's world), open the journal, build the
+    tree. Raises SpecError for bad files, JournalError for an unusable journal.
+    ``sim_state``: a file keeping the twin's physical state across process crashes (loaded when it
+    exists, saved on every change; devices/sim/state.py); SimStateError when unusable."""
+    py_trees.blackboard.Blackboard.clear()  # py_trees' blackboard is process-wide: start each run clean
+    variant = load_variant(resolve_tree_path(tree), overrides)
+    part = load_part(variant.part) if variant.part else None
+    cell_path = cell_path_for(variant, cell)
+    cell_file = read_cell_file(cell_path)
+    clock = make_clock(cell_file, cell_path)
+    if scenario is not None and not isinstance(scenario, Scenario):
+        scenario = load_scenario(resolve_tree_path(scenario))
+    the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
+    part = part or the_cell.part
+    store = None
+    if sim_state is not None:  # issue 9: load the twin's physical state (crash persistence)
+        from screwdrive.devices.sim.state import SimStateStore
+
+        store = SimStateStore.attach(sim_state, the_cell)
+    out = Path(out_dir) if out_dir else None
+    journal_path = Path(journal) if journal else ((out or default_out_dir(variant.variant, seed)) / "journal.sqlite")
+    jr = Journal(journal_path, clock)
+    resumed = nothing_to_resume = False
+    if resume:
+        resumed = jr.resume_cycle(variant.variant) is not None
+        last = jr.last_cycle()
+        # The last cycle already finished (a crash after its end was committed): a resume has
+        # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
+        nothing_to_resume = not resumed and last is not None and last.status == "success"
+        if nothing_to_resume:
+            jr.cycle_id = last.id
+    if not resumed and not nothing_to_resume:
+        jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
+    executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
+    ctx = Context(clock=clock, cell=the_cell, part=part, journal=jr, variant=variant.variant,
+                  settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell))
+    bt = build_tree(variant, ctx)
+    ctx.tick_source = lambda: bt.count
+    if store is not None:  # issue 9: each tick's physical changes are on disk before the next tick
+        bt.add_post_tick_handler(store.on_tick)
+    return Session(variant, ctx, bt, clock, rate_hz or the_cell.tick_hz, cell_path, seed, the_cell, part, jr,
+                   scenario if isinstance(scenario, Scenario) else None, resumed, out or journal_path.parent,
+                   nothing_to_resume=nothing_to_resume, _executor=executor, sim_state=store)
+
+
+def compile_only(tree: str | Path,
+                 overrides: dict[str, Any] | None = None) -> tuple[Variant, py_trees.trees.BehaviourTree]:
+    """The checked, built tree without a cell or journal (for `show`): behaviours touch devices only
+    when they run, never when built."""
+    py_trees.blackboard.Blackboard.clear()
+    variant = load_variant(resolve_tree_path(tree), overrides)
+    part = load_part(variant.part) if variant.part else None
+    ctx = Context(clock=VirtualClock(), part=part, variant=variant.variant, settings=dict(variant.parameters))
+    return variant, build_tree(variant, ctx)
+
+
+__all__ = ["JournalError", "Session", "compile_only", "open_session", "resolve_tree_path"]

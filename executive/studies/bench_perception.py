@@ -1,0 +1,317 @@
+"""``screwdrive bench perception``: the paper's perception against the project's default, same images.
+
+Everything is measured in one run on seeded twin data (``screwdrive.devices.sim.render``):
+
+- hole-centre error (px RMS) on rendered arm images (2448x2048) against the twin's truth;
+- registration success on twin geometry: CAD holes projected through a random part pose, centres
+  perturbed by the measured detection noise, holes dropped and extra blobs added, for
+  (+-10 deg, clean), (+-10, 1 missing, 2 extra), (+-45, 1, 2), (+-180, 2, 3); the expected
+  rotation (true + up to +-5 deg) is given as the prior; plus end-to-end success on the images;
+- station tilt error on clean station renders (1920x1080), classical segmenter as the detector;
+- ms per arm image and per station image on one core (``cv2.setNumThreads(1)``), and ONNX
+  inference of a model with the YOLO-seg signature (a stand-in built with onnx.helper when no
+  model is shipped; it has the signature and a realistic-size input, not the weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+EXIT_OK = 0
+
+
+def add_parser(bench_subparsers) -> argparse.ArgumentParser:
+    """Register ``perception`` under ``screwdrive bench``."""
+    p = bench_subparsers.add_parser(
+        "perception", help="paper vs default perception on seeded twin images",
+        description=__doc__.split("\n\n")[0])
+    p.add_argument("--trials", type=int, default=100, help="registration trials per case (default 100)")
+    p.add_argument("--images", type=int, default=8, help="arm and station images rendered (default 8)")
+    p.add_argument("--seed", type=int, default=1, help="seed of everything random (default 1)")
+    p.add_argument("--part", default=None, help="part file (default: trees/parts/assembly_object_1.yaml)")
+    p.add_argument("--model", default=None, help="YOLO-seg ONNX model to time (default: a stand-in)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.set_defaults(func=run_bench)
+    return p
+
+
+# --------------------------------------------------------------------------------------- setup
+
+def _arm_camera():
+    from screwdrive.perception.geometry import CameraIntrinsics
+
+    return CameraIntrinsics.from_sensor(2448, 2048, 3.45, 12.0)
+
+
+def _station_camera():
+    from screwdrive.perception.geometry import CameraIntrinsics
+
+    return CameraIntrinsics(1360.0, 1360.0, 959.5, 539.5, 1920, 1080)
+
+
+def _arm_pose(rng, rot_deg: float, tilt_deg: float = 2.0, z_m: float = 0.25):
+    from scipy.spatial.transform import Rotation
+    from screwdrive.perception.geometry import make_pose
+
+    R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(
+        "xyz", [rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg), rot_deg], degrees=True).as_matrix()
+    return make_pose(R, (rng.uniform(-0.005, 0.005), rng.uniform(-0.005, 0.005), z_m + rng.uniform(-0.003, 0.003)))
+
+
+def _nominal_pose(rot_deg: float, z_m: float = 0.25):
+    from scipy.spatial.transform import Rotation
+    from screwdrive.perception.geometry import make_pose
+
+    return make_pose(np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler("z", rot_deg, degrees=True).as_matrix(),
+                     (0.0, 0.0, z_m))
+
+
+def standin_yolo_model(path: Path, nc: int = 2, size: int = 640) -> Path:
+    """A YOLO-seg-signature ONNX model (three strided conv heads, a proto head), random weights."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    rng = np.random.default_rng(0)
+    no = 4 + nc + 32
+    nodes, inits = [], []
+
+    def conv(name, x, cin, cout, k, s):
+        w = numpy_helper.from_array((rng.normal(0, 0.1, (cout, cin, k, k))).astype(np.float32), name + "_w")
+        b = numpy_helper.from_array(np.zeros(cout, np.float32), name + "_b")
+        inits.extend([w, b])
+        nodes.append(helper.make_node("Conv", [x, name + "_w", name + "_b"], [name], kernel_shape=[k, k],
+                                      strides=[s, s], pads=[k // 2] * 4))
+        nodes.append(helper.make_node("Relu", [name], [name + "_r"]))
+        return name + "_r"
+
+    x = conv("stem", "images", 3, 16, 3, 2)
+    x = conv("c2", x, 16, 32, 3, 2)  # /4
+    proto = conv("proto", x, 32, 32, 3, 1)
+    nodes.append(helper.make_node("Identity", [proto], ["output1"]))
+    x8 = conv("c3", x, 32, 64, 3, 2)
+    x16 = conv("c4", x8, 64, 64, 3, 2)
+    x32 = conv("c5", x16, 64, 64, 3, 2)
+    heads = []
+    for i, t in enumerate((x8, x16, x32)):
+        h = conv(f"head{i}", t, 64, no, 1, 1)
+        shp = numpy_helper.from_array(np.array([1, no, -1], np.int64), f"shape{i}")
+        inits.append(shp)
+        nodes.append(helper.make_node("Reshape", [h, f"shape{i}"], [f"flat{i}"]))
+        heads.append(f"flat{i}")
+    nodes.append(helper.make_node("Concat", heads, ["output0"], axis=2))
+    n = sum((size // s) ** 2 for s in (8, 16, 32))
+    g = helper.make_graph(nodes, "standin", [helper.make_tensor_value_info("images", TensorProto.FLOAT,
+                                                                           [1, 3, size, size])],
+                          [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, no, n]),
+                           helper.make_tensor_value_info("output1", TensorProto.FLOAT,
+                                                         [1, 32, size // 4, size // 4])], inits)
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+    m.ir_version = 8
+    helper.set_model_props(m, {"names": str({i: f"class{i}" for i in range(nc)})})
+    onnx.save(m, str(path))
+    return path
+
+
+# ------------------------------------------------------------------------------------ measures
+
+def _hole_images(part, n, rng, methods):
+    """Render n arm images; hole-centre errors, end-to-end registration and timing per method."""
+    from screwdrive.devices.sim.render import ArmRenderOptions, render_arm_view
+    from screwdrive.perception.holes import detect_holes
+    from screwdrive.perception.registration import register_holes
+
+    K = _arm_camera()
+    res = {m: {"err": [], "found": 0, "truth": 0, "reg_ok": 0, "reg_err": [], "ms": [], "ms_detect": []}
+           for m in methods}
+    for i in range(n):
+        rot = rng.uniform(-10, 10)
+        T = _arm_pose(rng, rot)
+        extra = ((rng.uniform(-40, 40), rng.uniform(-20, 20)),) if i % 2 else ()
+        r = render_arm_view(part, T, K, rng, ArmRenderOptions(extra_blobs_mm=extra))
+        truth = {h: np.array(c) for h, c in r.truth.hole_centres_px.items() if r.truth.visible[h]}
+        prior_rot = rot + rng.uniform(-5, 5)
+        for m in methods:
+            t0 = time.perf_counter()
+            d = detect_holes(r.image, part, m, K)
+            t1 = time.perf_counter()
+            reg = register_holes(d, part, m, prior_rot, K, _nominal_pose(prior_rot))
+            t2 = time.perf_counter()
+            res[m]["ms"].append((t2 - t0) * 1000)
+            res[m]["ms_detect"].append((t1 - t0) * 1000)
+            c = d.centres()
+            for tc in truth.values():
+                res[m]["truth"] += 1
+                if len(c):
+                    dd = np.hypot(*(c - tc).T)
+                    if dd.min() < 5:
+                        res[m]["found"] += 1
+                        res[m]["err"].append(float(dd.min()))
+            errs = [np.linalg.norm(reg.hole_px(h) - tc) for h, tc in truth.items()] if reg.status == "ok" else []
+            ok = bool(errs) and max(errs) < r.truth.hole_radii_px[part.holes[0].id]  # inside the right hole
+            if ok:
+                res[m]["reg_err"].extend(errs)
+            res[m]["reg_ok"] += int(ok)
+    return res
+
+
+def _registration_trials(part, trials, rng, rot_max, missing, extra, methods, noise_px=0.05):
+    """Success rate on twin geometry (projected CAD holes, dropped holes, extra blobs)."""
+    from screwdrive.perception.geometry import transform_points
+    from screwdrive.perception.holes import HoleDetection, HoleDetections
+    from screwdrive.perception.registration import register_holes
+
+    K = _arm_camera()
+    ok = dict.fromkeys(methods, 0)
+    holes = part.holes_m()
+    r_px = 35.0
+    for _ in range(trials):
+        rot = rng.uniform(-rot_max, rot_max)
+        T = _arm_pose(rng, rot)
+        truth = K.project(transform_points(T, holes))
+        keep = rng.permutation(len(truth))[missing:]
+        det = truth[keep] + rng.normal(0, noise_px, (len(keep), 2))
+        # extra blobs on the part's face, not on top of a hole
+        ex = []
+        while len(ex) < extra:
+            p = np.array([rng.uniform(-70, 70), rng.uniform(-45, 45), part.screw_surface_z_mm])
+            if np.min(np.linalg.norm(part.holes_mm()[:, :2] - p[:2], axis=1)) > 8:
+                ex.append(K.project(transform_points(T, p[None] / 1000.0))[0])
+        pts = np.vstack([det] + ([np.array(ex)] if ex else []))
+        pts = pts[rng.permutation(len(pts))]
+        dets = HoleDetections([HoleDetection(u, v, r_px) for u, v in pts], (K.width, K.height), "twin", r_px)
+        prior = rot + rng.uniform(-5, 5)
+        for m in methods:
+            reg = register_holes(dets, part, m, prior, K, _nominal_pose(prior))
+            good = reg.status == "ok" and np.linalg.norm(reg.holes_px - truth, axis=1).max() < r_px  # right holes
+            ok[m] += int(good)
+    return {m: ok[m] / trials for m in methods}
+
+
+def _station_images(part, n, rng, methods):
+    from scipy.spatial.transform import Rotation
+    from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
+    from screwdrive.perception.geometry import make_pose
+    from screwdrive.perception.station import estimate_station_pose
+
+    K = _station_camera()
+    res = {m: {"err": [], "failed": 0, "ms": []} for m in methods}
+    base = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    for _ in range(n):
+        roll = rng.uniform(-3, 3)
+        T = make_pose(base @ Rotation.from_euler("y", roll, degrees=True).as_matrix(),
+                      (rng.uniform(-0.01, 0.01), rng.uniform(0.01, 0.04), 0.45))
+        r = render_station_view(part, T, K, rng, StationRenderOptions(noise=False, jpeg_quality=None))
+        for m in methods:
+            t0 = time.perf_counter()
+            est = estimate_station_pose(r.image, None, method=m, label=part.label)
+            res[m]["ms"].append((time.perf_counter() - t0) * 1000)
+            if est.status != "ok":
+                res[m]["failed"] += 1
+                continue
+            res[m]["err"].append(est.tilt_deg - r.truth.tilt_deg)
+    return res
+
+
+def _onnx_ms(model: str | None, rng) -> tuple[float, str]:
+    import tempfile
+
+    from screwdrive.perception.detector import YoloSegDetector
+
+    note = "model " + str(model)
+    with tempfile.TemporaryDirectory() as tmp:
+        if model is None:
+            model = str(standin_yolo_model(Path(tmp) / "standin.onnx"))
+            note = "stand-in with the YOLO-seg signature (random weights, 640x640, not a trained model)"
+        det = YoloSegDetector(model, threads=1)
+        img = rng.integers(0, 255, (1080, 1920, 3), dtype=np.uint8)
+        det.detect(img)
+        ms = []
+        for _ in range(5):
+            det.detect(img)
+            ms.append(det.last_inference_ms)
+    return float(np.median(ms)), note
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
+
+
+def run_bench(args) -> int:
+    """Run every measurement and print the table (or JSON)."""
+    import cv2
+    from screwdrive.perception.part import load_part
+
+    try:
+        cv2.setNumThreads(1)
+        from screwdrive.trees import trees_root
+
+        part_path = args.part or str(trees_root() / "parts" / "assembly_object_1.yaml")
+        part = load_part(part_path)
+        rng = np.random.default_rng(args.seed)
+        methods = ("paper", "default")
+        t_start = time.perf_counter()
+        holes = _hole_images(part, args.images, rng, methods)
+        cases = [("+-10 deg, clean", 10, 0, 0), ("+-10 deg, 1 missing, 2 extra", 10, 1, 2),
+                 ("+-45 deg, 1 missing, 2 extra", 45, 1, 2), ("+-180 deg, 2 missing, 3 extra", 180, 2, 3)]
+        reg = {name: _registration_trials(part, args.trials, np.random.default_rng(args.seed + k), rot, mi, ex,
+                                          methods) for k, (name, rot, mi, ex) in enumerate(cases)}
+        station = _station_images(part, args.images, rng, methods)
+        try:
+            onnx_ms, onnx_note = _onnx_ms(args.model, rng)
+        except Exception as e:  # onnx missing or model unusable: report, don't fail the bench
+            onnx_ms, onnx_note = float("nan"), f"not measured: {e}"
+    except Exception as e:
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    rows = []
+
+    def row(name, p, d, unit, target=""):
+        ratio = p / d if d and np.isfinite(p) and np.isfinite(d) and d != 0 else float("nan")
+        rows.append({"metric": name, "paper": p, "default": d, "paper/default": ratio, "unit": unit,
+                     "target_default": target})
+
+    row("hole centre error (rendered arm images)", _rms(holes["paper"]["err"]), _rms(holes["default"]["err"]),
+        "px RMS", "<= 0.05")
+    row("holes found (rendered)", holes["paper"]["found"] / max(holes["paper"]["truth"], 1),
+        holes["default"]["found"] / max(holes["default"]["truth"], 1), "fraction")
+    row("registration ok, rendered images (+-10 deg, half with 1 extra)",
+        holes["paper"]["reg_ok"] / args.images, holes["default"]["reg_ok"] / args.images, "fraction")
+    row("registered hole position error (rendered, when ok)", _rms(holes["paper"]["reg_err"]),
+        _rms(holes["default"]["reg_err"]), "px RMS")
+    for name, r in reg.items():
+        row(f"registration ok, {name}", r["paper"], r["default"], "fraction",
+            ">= 0.99" if "45" in name else "")
+    row("station tilt error (clean renders)", _rms(station["paper"]["err"]), _rms(station["default"]["err"]),
+        "deg RMS", "<= 0.02")
+    row("station failures", station["paper"]["failed"], station["default"]["failed"], "images")
+    row("arm image: detect + register (1 core)", float(np.median(holes["paper"]["ms"])),
+        float(np.median(holes["default"]["ms"])), "ms median", "<= 60")
+    row("  of which hole detection", float(np.median(holes["paper"]["ms_detect"])),
+        float(np.median(holes["default"]["ms_detect"])), "ms median")
+    row("station image, classical segmenter + edges (1 core)", float(np.median(station["paper"]["ms"])),
+        float(np.median(station["default"]["ms"])), "ms median", "<= 30")
+    out = {"seed": args.seed, "trials": args.trials, "images": args.images, "part": part.name, "rows": rows,
+           "onnx_inference_ms": onnx_ms, "onnx_model": onnx_note,
+           "registration_trials": "twin geometry: CAD holes projected through random poses (tilt +-2 deg), "
+                                  "0.05 px centre noise, extra blobs on the face; prior = true rotation +-5 deg",
+           "elapsed_s": time.perf_counter() - t_start}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return EXIT_OK
+    print(f"perception bench: part {part.name}, seed {args.seed}, {args.images} images, "
+          f"{args.trials} registration trials per case")
+    w = max(len(r["metric"]) for r in rows)
+    print(f"{'metric':<{w}}  {'paper':>9}  {'default':>9}  {'ratio':>7}  {'unit':<10} target(default)")
+    for r in rows:
+        print(f"{r['metric']:<{w}}  {r['paper']:>9.4g}  {r['default']:>9.4g}  {r['paper/default']:>7.3g}  "
+              f"{r['unit']:<10} {r['target_default']}")
+    print(f"ONNX inference (1 thread): {onnx_ms:.1f} ms, {onnx_note}")
+    print(f"registration trials: {out['registration_trials']}")
+    print(f"elapsed {out['elapsed_s']:.1f} s")
+    return EXIT_OK

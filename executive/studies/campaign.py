@@ -1,0 +1,485 @@
+"""Campaigns on the twin (issue 7): N seeded cycles -> the paper's Tables 1-3, Fig. 8, Sec. 6.4.
+
+One cycle is ``run_tree`` with a fresh seed (so a fresh placement, docking error, image noise and
+arm noise; the cell's calibration residual is a property of the cell and stays). Each cycle is
+reduced in its own process to a plain dict (``measure_cycle``) so cycles spread over processes
+(``--jobs``); ``aggregate`` turns the dicts into the report (``campaign_report`` writes it).
+
+What is measured, and against which truth (the twin's ``SimWorld``):
+
+- Table 1: IoU of the station detector's mask with the renderer's true mask, per camera.
+- Table 2: |estimated - true| roll and pitch. The true tilt follows the paper's eqs. 14-16: the
+  normal of the plane through three true part points (the top-face corners standing in for the
+  markers M6, M7, M8), its angles to the WS x and y axes; roll = theta_ref,y - 90 deg,
+  pitch = 90 deg - theta_ref,x.
+- Table 3 / Fig. 8: the attained position is the true screwdriver tip at contact (truth record
+  ``AttemptTruth.tip_P_mm``: true flange pose x true T_F_TCP), mapped into the paper's local frame
+  (eqs. 21-24) built from the same three true part points; the reference is the CAD hole in that
+  frame. ISO 9283 accuracy and repeatability (eqs. 18-20) per hole over every tightening attempt.
+- Sec. 6.4: insertions = tightenings, successes = OK tightenings; plus holes OK per cycle.
+- Cycle time (virtual), and the time parallel station perception saves: the station branch's
+  virtual duration (lights + capture) plus its measured compute time, minus what of it was not
+  hidden behind driving and docking.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+def marker_points_mm(part) -> np.ndarray:
+    """Three true part points standing in for the paper's markers M6, M7, M8 (part frame, mm).
+
+    M7 (origin) and M6 (x axis) are the top face's -y corners; M8 sits on the side face below M7,
+    so eq. 22 puts the local y axis in the top face (along part -y) and z into the part: the local
+    x-y plane is the screwing surface, as in the paper's Fig. 8.
+    """
+    xs = [p[0] for p in part.top_face.outline_mm]
+    ys = [p[1] for p in part.top_face.outline_mm]
+    z = part.screw_surface_z_mm
+    x0, x1, y0 = min(xs), max(xs), min(ys)
+    return np.array([[x1, y0, z], [x0, y0, z], [x0, y0, z - part.body.height_mm]], float)
+
+
+def top_face_points_mm(part) -> np.ndarray:
+    """Three top-face corners (a, centre, b) for the plane normal of eq. 14."""
+    xs = [p[0] for p in part.top_face.outline_mm]
+    ys = [p[1] for p in part.top_face.outline_mm]
+    z = part.screw_surface_z_mm
+    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
+    return np.array([[x1, y0, z], [x0, y0, z], [x0, y1, z]], float)
+
+
+def _apply(T: np.ndarray, pts_mm: np.ndarray) -> np.ndarray:
+    P = np.asarray(pts_mm, float).reshape(-1, 3) / 1000.0
+    return (P @ T[:3, :3].T + T[:3, 3]) * 1000.0
+
+
+def true_tilt_deg(T_WS_P: np.ndarray, part) -> tuple[float, float]:
+    """(roll, pitch) of the part's top plane in WS by the paper's eqs. 14-16 (from three points)."""
+    from screwdrive.perception.metrics import normal_angles, plane_normal
+
+    a, c, b = _apply(T_WS_P, top_face_points_mm(part))
+    n = plane_normal(a, c, b)  # eq. 14
+    if n[2] < 0:
+        n = -n
+    tx, ty = normal_angles(n)  # eqs. 15-16 with the WS axes as the reference directions
+    return ty - 90.0, 90.0 - tx
+
+
+def local_positions(T_WS_P: np.ndarray, part, tips_P_mm: np.ndarray, hole_P_mm: np.ndarray):
+    """Attained tips and the CAD reference in the paper's local frame (eqs. 21-24), mm."""
+    from screwdrive.perception.metrics import local_frame, to_local
+
+    m6, m7, m8 = _apply(T_WS_P, marker_points_mm(part))
+    T = local_frame(m6, m7, m8)  # local -> WS (mm)
+    one = np.ndim(tips_P_mm) == 1
+    a, r = to_local(T, _apply(T_WS_P, tips_P_mm)), to_local(T, _apply(T_WS_P, hole_P_mm))
+    return (a[0], r[0]) if one else (a, r)
+
+
+# ------------------------------------------------------------------------------ one cycle
+
+#: How far the tree's approach presses the tip beyond the surface (subtrees/screw_hole.yaml's
+#: approach_hole.press_mm default): the commanded contact point, which is the ISO 9283 reference.
+PRESS_MM = 0.5
+
+
+@dataclass(frozen=True)
+class CycleSpec:
+    tree: str
+    seed: int
+    method: str = "default"
+    cell: str | None = None
+    noise: dict | None = None  # a partial noise-profile override (scenario style)
+    max_time_s: float = 900.0
+
+
+class _Timeline:
+    """Post-tick handler: virtual times at which the station branch and the drive branch finish."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.first: dict[str, float] = {}
+        self.done: dict[str, float] = {}
+
+    def __call__(self, tree) -> None:
+        import py_trees
+
+        t = self.clock.now()
+        for node in tree.root.iterate():
+            if node.name in ("Capture and estimate", "Drive and dock", "Capture station images"):
+                if node.status == py_trees.common.Status.RUNNING:
+                    self.first.setdefault(node.name, t)
+                elif node.status == py_trees.common.Status.SUCCESS:
+                    self.first.setdefault(node.name, t)
+                    self.done.setdefault(node.name, t)
+
+
+def measure_cycle(spec: CycleSpec) -> dict:
+    """Run one cycle and reduce it to a plain dict (picklable, JSON-able)."""
+    import py_trees
+    from screwdrive.behaviours import keys
+    from screwdrive.devices.sim.scenario import Scenario
+    from screwdrive.executive.testing.harness import run_tree
+    from screwdrive.perception.metrics import mask_iou
+
+    scenario = Scenario(name="campaign", noise=spec.noise or {})
+    holder: dict[str, Any] = {}
+
+    def hook(session, runner):
+        tl = _Timeline(session.clock)
+        runner.post_tick.append(tl)
+        holder["timeline"] = tl
+
+        def grab(tree):  # the blackboard is cleared when the session closes: copy what we need now
+            st = py_trees.blackboard.Blackboard.storage
+            for k in (keys.STATION_ESTIMATES, keys.STATION_FRAMES, keys.STATION_POSE):
+                if k in st:
+                    holder[k] = st[k]
+        runner.post_tick.append(grab)
+
+    wall0 = time.perf_counter()
+    res = run_tree(spec.tree, cell=spec.cell, seed=spec.seed, overrides={"method": spec.method},
+                   scenario=scenario, max_time_s=spec.max_time_s, session_hook=hook)
+    wall = time.perf_counter() - wall0
+    world, part = res.world, res.world.part
+    out: dict[str, Any] = {"seed": spec.seed, "method": spec.method, "status": res.status,
+                           "time_s": float(res.time_s), "wall_s": wall,
+                           "holes_ok": sum(h["result"] == "ok" for h in res.summary["holes"]),
+                           "holes": len(res.summary["holes"]), "double_screws": res.summary.get("double_screws", 0)}
+    # Table 1: IoU per camera
+    iou, compute_ms = {}, 0.0
+    ests, frames = holder.get(keys.STATION_ESTIMATES, {}), holder.get(keys.STATION_FRAMES, {})
+    for cam, est in sorted(ests.items()):
+        fr = frames.get(cam)
+        if est.detection is not None and fr is not None and getattr(fr, "truth", None) is not None:
+            iou[cam] = mask_iou(est.detection.mask, fr.truth.mask)
+        compute_ms += float(sum(est.timings_ms.values())) if est.timings_ms else 0.0
+    out["iou"] = iou
+    # Table 2: tilt errors against the true plane (eqs. 14-17)
+    roll_t, pitch_t = true_tilt_deg(world.T_WS_P, part)
+    pose = holder.get(keys.STATION_POSE)
+    out["tilt_true"] = [roll_t, pitch_t]
+    out["tilt_est"] = None if pose is None else [float(pose.roll_deg), float(pose.pitch_deg)]
+    # Table 3: attained tips in the local frame
+    attempts = []
+    holes = {h.id: h for h in part.holes}
+    hole_ids = [h.id for h in part.holes]
+    H = np.array([[h.x_mm, h.y_mm, h.z_mm] for h in part.holes], float)
+    for a in world.attempts:
+        if a.tip_P_mm is None:
+            continue
+        tip = np.asarray(a.tip_P_mm, float)
+        hid = a.hole if a.hole is not None else hole_ids[int(np.argmin(np.linalg.norm(H[:, :2] - tip[:2], axis=1)))]
+        ref_P = H[hole_ids.index(hid)] - np.array([0.0, 0.0, PRESS_MM])  # commanded contact point
+        loc, ref = local_positions(world.T_WS_P, part, tip, ref_P)
+        attempts.append({"hole": hid, "ok": bool(a.ok), "code": a.code, "local_mm": [float(v) for v in loc],
+                         "ref_mm": [float(v) for v in ref], "lateral_mm": float(a.lateral_mm),
+                         "tilt_deg": float(a.tilt_deg), "axial_mm": float(a.axial_mm),
+                         "misalignment_mm": float(a.misalignment_mm), "allowance_mm": float(a.allowance_mm)})
+    del holes
+    out["attempts"] = attempts
+    # cycle time and what the parallel station branch saved
+    tl = holder.get("timeline")
+    t_st0 = tl.first.get("Capture and estimate") if tl else None
+    t_st1 = tl.done.get("Capture and estimate") if tl else None
+    t_dr1 = tl.done.get("Drive and dock") if tl else None
+    if t_st0 is not None and t_st1 is not None and t_dr1 is not None:
+        branch = (t_st1 - t_st0) + compute_ms / 1000.0
+        exposed = max(0.0, t_st1 - t_dr1)
+        out["station_branch_s"] = branch
+        out["parallel_saving_s"] = max(0.0, branch - exposed)
+    else:
+        out["station_branch_s"] = out["parallel_saving_s"] = None
+    out["station_compute_ms"] = compute_ms
+    return out
+
+
+# ------------------------------------------------------------------------------ many cycles
+
+def progress(done: int, total: int, t0: float, label: str = "", stream=sys.stderr) -> None:
+    """A one-line stderr progress bar (no dependency)."""
+    if stream is None:
+        return
+    width = 30
+    frac = done / total if total else 1.0
+    el = time.perf_counter() - t0
+    eta = el / done * (total - done) if done else 0.0
+    bar = "#" * int(round(width * frac)) + "-" * (width - int(round(width * frac)))
+    stream.write(f"\r{label:<10} [{bar}] {done}/{total}  {el:5.1f}s elapsed, ~{eta:4.0f}s left")
+    if done == total:
+        stream.write("\n")
+    stream.flush()
+
+
+def _worker_init() -> None:
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except Exception:  # noqa: BLE001 - OpenCV optional here
+        pass
+
+
+def run_cycles(specs: list[CycleSpec], jobs: int = 1, label: str = "", stream=sys.stderr,
+               on_result: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run the cycles (in ``jobs`` processes when > 1); results in the order of ``specs``."""
+    t0 = time.perf_counter()
+    results: list[dict | None] = [None] * len(specs)
+    progress(0, len(specs), t0, label, stream)
+    if jobs <= 1 or len(specs) <= 1:
+        for i, s in enumerate(specs):
+            results[i] = _safe_measure(s)
+            progress(i + 1, len(specs), t0, label, stream)
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(jobs, len(specs)), initializer=_worker_init) as pool:
+            for n, (i, r) in enumerate(pool.imap_unordered(_indexed, list(enumerate(specs))), start=1):
+                results[i] = r
+                progress(n, len(specs), t0, label, stream)
+    return [r for r in results if r is not None]
+
+
+def _indexed(item: tuple[int, CycleSpec]) -> tuple[int, dict]:
+    return item[0], _safe_measure(item[1])
+
+
+def _safe_measure(spec: CycleSpec) -> dict:
+    try:
+        return measure_cycle(spec)
+    except Exception as exc:  # noqa: BLE001 - one broken cycle is a reported cycle, not a crash
+        return {"seed": spec.seed, "method": spec.method, "status": "error", "error": f"{type(exc).__name__}: {exc}",
+                "time_s": math.nan, "wall_s": 0.0, "holes_ok": 0, "holes": 0, "iou": {}, "tilt_true": None,
+                "tilt_est": None, "attempts": [], "station_branch_s": None, "parallel_saving_s": None,
+                "station_compute_ms": 0.0, "double_screws": 0}
+
+
+# ------------------------------------------------------------------------------ aggregation
+
+def _ms(values: Iterable[float]) -> dict:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return {"mean": None, "sd": None, "n": 0}
+    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else 0.0, "n": int(v.size),
+            "max": float(v.max())}
+
+
+def aggregate(cycles: list[dict], part) -> dict:
+    """The report's figures from per-cycle dicts (see the module docstring)."""
+    from screwdrive.perception.metrics import iso9283_position
+
+    out: dict[str, Any] = {"cycles": len(cycles),
+                           "cycles_completed": sum(c["status"] == "success" for c in cycles),
+                           "cycles_all_holes_ok": sum(c["holes"] > 0 and c["holes_ok"] == c["holes"] for c in cycles)}
+    atts = [a for c in cycles for a in c["attempts"]]
+    out["insertions"] = len(atts)
+    out["successes"] = sum(a["ok"] for a in atts)
+    out["holes_planned"] = sum(len(part.holes) for _ in cycles)
+    out["holes_ok"] = sum(c["holes_ok"] for c in cycles)
+    out["first_attempt_success"] = None
+    cams = sorted({k for c in cycles for k in c["iou"]})
+    out["iou"] = {cam: _ms(c["iou"].get(cam) for c in cycles) for cam in cams}
+    ex, ey = [], []
+    for c in cycles:
+        if c["tilt_est"] is not None and c["tilt_true"] is not None:
+            ex.append(abs(c["tilt_est"][0] - c["tilt_true"][0]))
+            ey.append(abs(c["tilt_est"][1] - c["tilt_true"][1]))
+    out["tilt_error_deg"] = {"x": _ms(ex), "y": _ms(ey)}
+    per_hole = []
+    for h in part.holes:
+        pts = np.array([a["local_mm"] for a in atts if a["hole"] == h.id], float).reshape(-1, 3)
+        refs = np.array([a["ref_mm"] for a in atts if a["hole"] == h.id], float).reshape(-1, 3)
+        row: dict[str, Any] = {"id": h.id, "n": int(len(pts)), "screw": h.screw, "fit": h.fit,
+                               "allowance_mm": float(h.max_misalignment_mm)}
+        if len(pts) >= 2:
+            st = iso9283_position(pts, refs.mean(0))
+            dev = pts - st.barycentre
+            stxy = iso9283_position(np.c_[pts[:, :2], np.zeros(len(pts))], np.r_[refs.mean(0)[:2], 0.0])
+            row.update(accuracy_mm=st.accuracy, repeatability_mm=st.repeatability,
+                       accuracy_xy_mm=stxy.accuracy, repeatability_xy_mm=stxy.repeatability, d_mean_mm=st.d_mean,
+                       s_d_mm=st.s_d, barycentre_mm=[float(v) for v in st.barycentre],
+                       reference_mm=[float(v) for v in refs.mean(0)],
+                       bias_mm=[float(v) for v in st.barycentre - refs.mean(0)],
+                       sd_xyz_mm=[float(v) for v in dev.std(0, ddof=1)],
+                       deviations_xy_mm=[[float(d[0]), float(d[1])] for d in dev])
+        else:
+            row.update(accuracy_mm=None, repeatability_mm=None)
+        per_hole.append(row)
+    out["per_hole"] = per_hole
+    out["cycle_time_s"] = _ms(c["time_s"] for c in cycles)
+    out["parallel_saving_s"] = _ms(c["parallel_saving_s"] for c in cycles)
+    out["station_branch_s"] = _ms(c["station_branch_s"] for c in cycles)
+    out["errors"] = [{"seed": c["seed"], "error": c["error"]} for c in cycles if c.get("error")]
+    out["statuses"] = {s: sum(c["status"] == s for c in cycles) for s in sorted({c["status"] for c in cycles})}
+    out["double_screws"] = int(sum(c.get("double_screws", 0) for c in cycles))
+    codes: dict[str, int] = {}
+    for a in atts:
+        codes[a["code"]] = codes.get(a["code"], 0) + 1
+    out["codes"] = codes
+    return out
+
+
+@dataclass
+class CampaignResult:
+    report: dict
+    cycles: dict[str, list[dict]] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------ campaign
+
+def load_part_for(tree: str, cell: str | None = None):
+    """The part a tree's cycles screw (one throw-away session, no ticks)."""
+    from screwdrive.executive.run.session import open_session
+
+    s = open_session(tree, cell=cell, seed=0, journal=":memory:")
+    try:
+        return s.world.part if s.world is not None else s.ctx.part
+    finally:
+        s.close("interrupted", "part lookup")
+
+
+def run_campaign(tree: str, cycles: int, seed: int = 0, jobs: int = 1, baseline: str | None = None,
+                 cell: str | None = None, noise: dict | None = None, method: str = "default",
+                 stream=sys.stderr) -> tuple[dict, dict[str, list[dict]]]:
+    """N cycles (seeds seed..seed+N-1) with ``method``, and the same seeds with ``baseline``."""
+    t0 = time.perf_counter()
+    part = load_part_for(tree, cell)
+    seeds = list(range(seed, seed + cycles))
+    specs = [CycleSpec(tree, s, method, cell, noise) for s in seeds]
+    if baseline:
+        specs += [CycleSpec(tree, s, baseline, cell, noise) for s in seeds]
+    res = run_cycles(specs, jobs, label=f"{method}" + (f"+{baseline}" if baseline else ""), stream=stream)
+    main = [r for r in res if r["method"] == method]
+    rep = aggregate(main, part)
+    rep.update(tree=str(tree), method=method, seeds=seeds, jobs=jobs, noise_override=noise or None)
+    per = {method: main}
+    if baseline:
+        bl = [r for r in res if r["method"] == baseline]
+        rep["baseline"] = aggregate(bl, part)
+        rep["baseline"]["method"] = baseline
+        per[baseline] = bl
+    rep["wall_s"] = time.perf_counter() - t0
+    return rep, per
+
+
+# ------------------------------------------------------------------------------ error budget
+
+def noise_sources(profile=None) -> dict[str, dict]:
+    """The profile's random sources, grouped as a user would improve them, each as the partial
+    noise override that switches it OFF (spreads to scale 0, camera noise levels to 0)."""
+    from screwdrive.devices.sim.noise import load_noise_profile
+
+    p = profile or load_noise_profile()
+    off = {"scale": 0.0}
+    return {
+        "placement": {"placement": {k: off for k in p.placement.__dataclass_fields__}},
+        "docking": {"docking": {k: off for k in p.docking.__dataclass_fields__}},
+        "arm repeatability": {"arm": {"repeatability_mm": off, "repeatability_deg": off}},
+        "calibration residual": {"calibration": {k: off for k in p.calibration.__dataclass_fields__}},
+        "camera noise": {"arm_camera": {"read_noise_e": {"value": 0.0}},
+                         "station_camera": {"noise_sigma_dn": {"value": 0.0}}},
+    }
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _sq_error(cycles: list[dict]) -> float:
+    """Mean squared 3D error of attained tips against their reference (mm^2): bias^2 + spread^2."""
+    e = [np.sum((np.asarray(a["local_mm"]) - np.asarray(a["ref_mm"])) ** 2) for c in cycles for a in c["attempts"]]
+    return float(np.mean(e)) if e else math.nan
+
+
+def attribute(tree: str, cycles: int, seed: int = 0, jobs: int = 1, cell: str | None = None,
+              method: str = "default", stream=sys.stderr) -> dict:
+    """Each source alone (all others off) on the same seeds; its share of the per-hole error.
+
+    The share is of the mean squared tip error (bias² + scatter², i.e. what ΔL² and r² are made
+    of) above the all-off floor; shares are normalised to 1 and are additive only as far as the
+    sources are independent. Shot noise and blur stay on in every run (they are not noise levels
+    of the profile but the sensor model), so the floor is not zero.
+    """
+    part = load_part_for(tree, cell)
+    srcs = noise_sources()
+    all_off: dict = {}
+    for ov in srcs.values():
+        all_off = _merge(all_off, ov)
+    seeds = list(range(seed, seed + cycles))
+    runs = {"all off": all_off}
+    for name in srcs:
+        others = {}
+        for o, ov in srcs.items():
+            if o != name:
+                others = _merge(others, ov)
+        runs[name] = others
+    specs = [CycleSpec(tree, s, method, cell, ov) for ov in runs.values() for s in seeds]
+    res = run_cycles(specs, jobs, label="attribute", stream=stream)
+    by = {name: res[i * len(seeds):(i + 1) * len(seeds)] for i, name in enumerate(runs)}
+    floor = _sq_error(by["all off"])
+    rows = []
+    for name, cs in by.items():
+        agg = aggregate(cs, part)
+        acc = [h["accuracy_mm"] for h in agg["per_hole"] if h.get("accuracy_mm") is not None]
+        rep_ = [h["repeatability_mm"] for h in agg["per_hole"] if h.get("repeatability_mm") is not None]
+        rows.append({"source": name, "mse_mm2": _sq_error(cs), "accuracy_mm": float(np.mean(acc)) if acc else None,
+                     "repeatability_mm": float(np.mean(rep_)) if rep_ else None, "insertions": agg["insertions"],
+                     "successes": agg["successes"],
+                     "tilt_error_deg": {ax: agg["tilt_error_deg"][ax]["mean"] for ax in ("x", "y")}})
+    excess = {r["source"]: max(0.0, r["mse_mm2"] - floor) for r in rows if r["source"] != "all off"
+              and math.isfinite(r["mse_mm2"])}
+    tot = sum(excess.values())
+    for r in rows:
+        r["share"] = (excess.get(r["source"], 0.0) / tot if tot > 0 else None) if r["source"] != "all off" else None
+    rows.sort(key=lambda r: -1.0 if r["source"] == "all off" else -(r["share"] or 0.0))
+    rows = [r for r in rows if r["source"] == "all off"] + [r for r in rows if r["source"] != "all off"]
+    dominant = next((r["source"] for r in rows if r["source"] != "all off"), None)
+    return {"cycles_per_source": cycles, "floor_mse_mm2": floor, "sources": rows, "dominant": dominant,
+            "note": "Share: of the mean squared tip error (bias² + scatter²) above the all-off floor, "
+                    "each source alone on the same seeds. Shot noise and blur stay on throughout."}
+
+
+# ------------------------------------------------------------------------------ capability
+
+def capability(attempts: list[dict], screws: list[str], fits: list[str], part, engagement_mm: float,
+               chamfer: str = "scale") -> list[dict]:
+    """Predicted insertion success per screw size and ISO 273 fit from a campaign's true contacts.
+
+    Each recorded contact's true lateral error and tool tilt are replayed against another hole:
+    success when lateral + tan(tilt) * engagement <= eq. 25's allowance (D_h = max(ISO 273
+    clearance, chamfer diameter)). ``chamfer``: ``scale`` = the part file's chamfer diameter
+    scaled with the screw (5.1 mm for M4 -> 1.275 d), ``part`` = the part file's diameter as is,
+    ``none`` = no chamfer. Assumes the positioning error does not depend on the hole size (the
+    arm camera sees smaller holes with fewer pixels: not modelled here).
+    """
+    from screwdrive.perception.part import clearance_diameter_mm, max_misalignment_mm, nominal_diameter_mm
+
+    ref = part.holes[0]
+    ratio = (ref.chamfer_mm or 0.0) / ref.screw_diameter_mm
+    lat = np.array([a["lateral_mm"] for a in attempts], float)
+    tilt = np.array([a["tilt_deg"] for a in attempts], float)
+    mis = lat + np.tan(np.radians(tilt)) * engagement_mm
+    rows = []
+    for s in screws:
+        d = nominal_diameter_mm(s)
+        ch = {"scale": ratio * d, "part": ref.chamfer_mm or 0.0, "none": 0.0}[chamfer]
+        for f in fits:
+            D = clearance_diameter_mm(s, f)
+            allow = max_misalignment_mm(D, d, ch)
+            ok = int(np.sum(mis <= allow)) if len(mis) else 0
+            rows.append({"screw": s, "fit": f, "hole_mm": D, "chamfer_mm": round(ch, 3), "allowance_mm": allow,
+                         "n": int(len(mis)), "success": ok / len(mis) if len(mis) else None,
+                         "misalignment_p99_mm": float(np.percentile(mis, 99)) if len(mis) else None})
+    return rows

@@ -1,0 +1,138 @@
+"""MiR adapter against the loopback REST emulator: missions, faults, link failures."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+from screwdrive.devices.adapters.mir import auth_header, make_mir_rest
+from screwdrive.devices.emulators.mir import MirEmulator
+from screwdrive.devices.interfaces import DeviceError
+
+from tests.support.waiting import wait_job, wait_until
+
+
+@pytest.fixture
+def emu():
+    e = MirEmulator(speedup=20.0, dock_s=2.0).start()
+    yield e
+    e.stop()
+
+
+def base_for(port: int, closing, **kw):
+    opts = {"host": "127.0.0.1", "port": port, "password": "distributor", "poll_s": 0.05, "timeout_s": 1.0, **kw}
+    b = make_mir_rest("base", opts)
+    closing(b)
+    return b
+
+
+def test_auth_header_is_basic_with_sha256_of_password():
+    import base64
+    import hashlib
+
+    h = auth_header("distributor", "secret")
+    assert base64.b64decode(h.split()[1]).decode() == "distributor:" + hashlib.sha256(b"secret").hexdigest()
+
+
+def test_navigate_and_dock_to_done(emu, closing):
+    b = base_for(emu.port, closing)
+    assert b.state().mode in ("connecting", "ready")  # construction never waits
+    assert wait_until(lambda: b.state().mode == "ready")
+    st = wait_job(b.navigate("station_1"), 10)
+    assert st.status == "succeeded", st.message
+    assert b.state().at_goal == "station_1"
+    assert np.allclose(b.pose()[:2, 3], [4.0, 2.0], atol=1e-3)
+    st = wait_job(b.dock("station_1"), 10)
+    assert st.status == "succeeded", st.message
+    assert b.state().mode == "docked" and b.state().docked_marker == "station_1" and b.is_docked("station_1")
+    assert wait_job(b.undock(), 10).status == "succeeded"
+    assert b.state().docked_marker is None
+
+
+def test_unknown_mission_and_marker_fail_with_names(emu, closing):
+    b = base_for(emu.port, closing)
+    st = wait_job(b.navigate("nowhere"))
+    assert st.status == "failed" and st.code == "no_mission" and "nowhere" in st.message
+    st = wait_job(b.dock("no_such_marker"), 10)
+    assert st.status == "failed" and st.code == "aborted" and "marker" in st.message
+
+
+def test_emergency_stop_state(emu, closing):
+    emu.set_faults(emergency_stop=True)
+    b = base_for(emu.port, closing)
+    assert wait_until(lambda: b.state().mode == "emergency_stop")
+    assert b.state().safety_stop and "Emergency stop" in b.state().message
+    st = wait_job(b.navigate("station_1"))
+    assert st.status == "failed" and st.code == "emergency_stop"
+
+
+def test_emergency_stop_during_mission_fails_the_job(emu, closing):
+    b = base_for(emu.port, closing)
+    job = b.navigate("station_2")
+    assert wait_until(lambda: b.state().mode == "executing")
+    emu.set_faults(emergency_stop=True)
+    st = wait_job(job)
+    assert st.status == "failed" and st.code == "emergency_stop"
+
+
+def test_aborted_mission(emu, closing):
+    emu.set_faults(abort_next=1)
+    b = base_for(emu.port, closing)
+    st = wait_job(b.navigate("station_1"), 10)
+    assert st.status == "failed" and st.code == "aborted" and "path is blocked" in st.message
+
+
+def test_cancel_pauses_and_clears_the_queue(emu, closing):
+    b = base_for(emu.port, closing)
+    job = b.navigate("station_2")
+    assert wait_until(lambda: b.state().mode == "executing")
+    job.cancel()
+    job.cancel()  # idempotent
+    assert job.poll().status == "cancelled"
+    assert wait_until(lambda: b.state().mode == "paused")
+    assert all(e["state"] != "Pending" for e in emu.robot.queue)
+    assert wait_job(b.navigate("home"), 10).status == "succeeded"  # resumes from our own pause
+
+
+def test_wrong_password_is_401_auth(emu, closing):
+    b = base_for(emu.port, closing, password="wrong")
+    st = wait_job(b.navigate("station_1"))
+    assert st.status == "failed" and st.code == "auth" and "401" in st.message
+    with pytest.raises(DeviceError) as e:
+        wait_until(lambda: False, 0.2)
+        b.state()
+    assert e.value.fault == "auth"
+
+
+def test_server_error_500(emu, closing):
+    b = base_for(emu.port, closing)
+    assert wait_until(lambda: b.state().mode == "ready")
+    emu.set_faults(http_500=3)
+    st = wait_job(b.navigate("station_1"))
+    assert st.status == "failed" and st.code == "server_error" and "500" in st.message
+
+
+def test_slow_reply_times_out_with_message(emu, closing):
+    emu.set_faults(delay_s=1.0)
+    b = base_for(emu.port, closing, timeout_s=0.3, stale_s=0.1)
+    t = time.monotonic()
+    st = wait_job(b.navigate("station_1"))
+    assert st.status == "failed" and st.code == "timeout" and "0.3 s" in st.message
+    assert time.monotonic() - t < 3.0
+    emu.set_faults(delay_s=0.0)
+
+
+def test_refused_connection(closing):
+    # Bound but not listening: connections are refused, and no other test can take the port
+    # meanwhile (closing it first made this test flaky in a full run).
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        b = base_for(port, closing)
+        st = wait_job(b.navigate("station_1"))
+        assert st.status == "failed" and st.code == "unreachable" and "refused" in st.message
+        with pytest.raises(DeviceError) as e:
+            b.pose()
+        assert e.value.fault == "unreachable"

@@ -1,0 +1,193 @@
+"""The tracer on synthetic trees: read the recording back and check what a person scrubbing it sees."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import py_trees
+import pytest
+from screwdrive.executive.run.runner import Runner
+from screwdrive.executive.trace.layout import draw_layout, layout
+from screwdrive.executive.trace.tracer import STATUS_COLOURS, Tracer, TraceSink
+
+from tests.support import trace_fakes as fakes
+from tests.support.rrd import cli_env, read_rrd, rerun_cli, rows_with
+
+
+def run_traced(tmp_path: Path, fail: bool = False, cell: bool = True, **sink):
+    py_trees.blackboard.Blackboard.clear()
+    clock = fakes.Clock()
+    tree = fakes.synthetic_tree(clock, fail=fail)
+    ctx = SimpleNamespace(cell=fakes.Cell(clock) if cell else None, part=None)
+    rrd = tmp_path / "t.rrd"
+    tracer = Tracer(tree, clock, ctx, TraceSink(rrd=rrd, **sink))
+    runner = Runner(tree, clock, rate_hz=20, post_tick=[tracer], max_time_s=10)
+    tree.setup()
+    result = runner.run()
+    tracer.close()
+    return result, tracer, tree, read_rrd(rrd), rrd
+
+
+@pytest.fixture(scope="module")
+def traced(tmp_path_factory):
+    return run_traced(tmp_path_factory.mktemp("trace"))
+
+
+def test_one_status_row_per_tick_and_every_node_present(traced):
+    result, tracer, tree, rec, _ = traced
+    rows = rows_with(rec, "tree/graph", "GraphNodes:colors")
+    per_tick = [r for r in rows if r.get("GraphNodes:positions") is None]
+    assert [r["tick"] for r in per_tick] == list(range(1, result.ticks + 1))
+    ids = [n.id for n in layout(tree.root)]
+    structure = rows_with(rec, "tree/graph", "GraphNodes:positions")
+    assert len(structure) == 1 and structure[0]["GraphNodes:node_ids"] == ids
+    assert all(len(r["GraphNodes:colors"]) == len(ids) for r in per_tick)
+    # the last row's colours are the final statuses
+    final = dict(zip(ids, per_tick[-1]["GraphNodes:colors"], strict=True))
+    for n in tree.root.iterate():
+        assert final[[i.id for i in layout(tree.root) if i.node is n][0]] == STATUS_COLOURS[n.status]
+    for node_id in ids:  # one lane per node, with its first state at tick 1
+        lane = rows_with(rec, f"tree/status/{node_id}", "StateChange:state")
+        assert lane and lane[0]["tick"] == 1, node_id
+        assert rows_with(rec, f"tree/status/{node_id}", "StateConfiguration:values"), node_id
+    edges = rows_with(rec, "tree/graph", "GraphEdges:edges")[0]["GraphEdges:edges"]
+    assert len(edges) == len(ids) - 1
+
+
+def test_text_log_on_changes_only(traced):
+    result, _, _, rec, _ = traced
+    texts = [r["TextLog:text"][0] for r in rows_with(rec, "tree/log", "TextLog:text")]
+    assert any("SUCCESS  cell" in t for t in texts)
+    assert not any("step 7" in t for t in texts), "a counting feedback message is not logged every tick"
+    assert any(t.startswith("hole h2: NOK") for t in texts)
+
+
+def test_failures_are_warnings_and_errors_with_the_node_path(tmp_path):
+    result, *_, rec, _ = run_traced(tmp_path, fail=True)
+    assert result.outcome == "failure"
+    logs = [(r["TextLog:level"][0], r["TextLog:text"][0]) for r in rows_with(rec, "tree/log", "TextLog:text")]
+    assert ("ERROR", "FAILURE  cell/arrive and perceive/script — step 30") in logs
+    assert ("WARN", "FAILURE  cell") in logs
+
+
+def test_images_only_at_the_captures_with_overlays(traced):
+    *_, rec, _ = traced
+    for cam, ticks in fakes.CAPTURE_TICKS.items():
+        imgs = rows_with(rec, f"cameras/{cam}/image", "EncodedImage:blob")
+        assert [r["tick"] for r in imgs] == list(ticks), cam
+        assert rows_with(rec, f"cameras/{cam}/image", "EncodedImage:media_type")[0]["EncodedImage:media_type"] == [
+            "image/jpeg"]
+        blob = bytes(imgs[0]["EncodedImage:blob"][0])
+        img = cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert img.shape == (240, 320) and len(blob) < 60_000
+    assert rows_with(rec, "cameras/c1/box", "Boxes2D:half_sizes")
+    assert rows_with(rec, "cameras/c1/box", "Boxes2D:labels")[0]["Boxes2D:labels"] == ["assembly_object_1 0.93"]
+    assert rows_with(rec, "cameras/c1/mask", "LineStrips2D:strips")
+    assert len(rows_with(rec, "cameras/c1/edge_points", "Points2D:positions")[0]["Points2D:positions"]) == 20
+    line = rows_with(rec, "cameras/c1/line", "LineStrips2D:strips")[0]["LineStrips2D:strips"][0]
+    assert line[0] == pytest.approx([80.0, 60.8]) and line[1] == pytest.approx([240.0, 62.4])
+    assert len(rows_with(rec, "cameras/arm/detections", "Ellipses2D:centers")[0]["Ellipses2D:centers"]) == 3
+    cad = rows_with(rec, "cameras/arm/cad_holes", "Points2D:labels")[0]
+    assert cad["Points2D:labels"] == fakes.HOLES
+    assert len(rows_with(rec, "cameras/arm/residuals", "LineStrips2D:strips")[0]["LineStrips2D:strips"]) == 3
+    assert rows_with(rec, "plots/registration/rms_px", "Scalars:scalars")[0]["Scalars:scalars"] == [0.7]
+    assert rows_with(rec, "plots/station/height_mm", "Scalars:scalars")[0]["Scalars:scalars"] == [812.5]
+    assert rows_with(rec, "plots/station/tilt_deg/c1", "Scalars:scalars")
+
+
+def test_final_per_hole_results(traced):
+    *_, rec, _ = traced
+    for i, h in enumerate(fakes.HOLES):
+        row = rec[f"holes/results/{h}"][-1]
+        assert row["result"] == ["OK" if i != 1 else "NOK"]
+        assert row["attempts"] == [1 if i != 1 else 2]
+        assert row["torque"] == [pytest.approx(2.0 + 0.1 * i)]
+        assert rows_with(rec, f"plots/holes/misalignment_mm/{h}", "Scalars:scalars")
+        assert len(rows_with(rec, f"holes/traces/{h}", "LineStrips2D:strips")[0]["LineStrips2D:strips"][0]) == 50
+        assert rows_with(rec, f"world/base/arm/holes/attained/{h}", "Points3D:positions")
+    assert rows_with(rec, "world/base/arm/holes/target", "Points3D:labels")[0]["Points3D:labels"] == fakes.HOLES
+
+
+def test_world_poses_on_change_and_truth_apart(traced):
+    result, *_, rec, _ = traced
+    base = rows_with(rec, "world/base", "Transform3D:translation")
+    assert 1 < len(base) < result.ticks  # moves for a second, then logged no more
+    for path in ("world/base/arm", "world/base/arm/flange", "world/base/arm/flange/camera",
+                 "world/base/arm/flange/tcp", "world/truth/part"):
+        assert len(rows_with(rec, path, "Transform3D:translation")) == 1, path
+
+
+def test_blackboard_on_change_and_broken_values_warn_once(traced, capsys):
+    result, tracer, *_, rec, _ = traced
+    phase = rows_with(rec, "blackboard/cycle/phase", "TextDocument:text")
+    assert [r["TextDocument:text"] for r in phase] == [["perceive"], ["screw"]]
+    assert rows_with(rec, "blackboard/debug/big", "shape")[0]["shape"] == [100, 100]
+    assert any(k.startswith("blackboard /debug/explodes") for k in tracer._warned)
+
+
+def test_no_cell_no_problem_and_rrd_verify(tmp_path):
+    result, tracer, *_, rrd = run_traced(tmp_path, cell=False)
+    assert result.outcome == "success" and not any(k == "world" for k in tracer._warned)
+    exe = rerun_cli()
+    if exe is None:
+        pytest.skip("the rerun CLI binary is not installed")
+    proc = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60,
+                          env=cli_env(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_unreachable_viewer_warns_and_still_writes(tmp_path, capsys):
+    from screwdrive.executive.trace.tracer import _free_port
+
+    result, tracer, *_, rec, rrd = run_traced(tmp_path, connect=f"rerun+http://127.0.0.1:{_free_port()}/proxy")
+    err = capsys.readouterr().err
+    assert "no rerun viewer answers" in err and rrd.stat().st_size > 0
+    assert rows_with(rec, "tree/graph", "GraphNodes:colors")
+
+
+def test_viewer_without_display_warns_fast(tmp_path, capsys, monkeypatch):
+    import time
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    t0 = time.monotonic()
+    result, *_ = run_traced(tmp_path, viewer=True)
+    assert time.monotonic() - t0 < 5
+    assert "no display" in capsys.readouterr().err
+
+
+def test_layout_is_a_tree(tmp_path):
+    clock = fakes.Clock()
+    root = fakes.synthetic_tree(clock).root
+    nodes = layout(root)
+    by_id = {n.id: n for n in nodes}
+    assert len(by_id) == len(nodes) == len(list(root.iterate()))
+    for n in nodes:
+        kids = [k for k in nodes if k.parent == n.id]
+        if kids:
+            assert n.x == pytest.approx((min(k.x for k in kids) + max(k.x for k in kids)) / 2)
+            assert all(k.y > n.y for k in kids)
+    leaves = sorted(n.x for n in nodes if not list(n.node.children))
+    assert len(set(leaves)) == len(leaves)  # no two leaves overlap
+    img = draw_layout(nodes)
+    assert cv2.imwrite(str(tmp_path / "layout.png"), img)
+
+
+def test_duplicate_sibling_names_get_distinct_ids():
+    root = py_trees.composites.Sequence("s", memory=False, children=[py_trees.behaviours.Success("x"),
+                                                                     py_trees.behaviours.Success("x")])
+    assert [n.id for n in layout(root)] == ["s", "s/x", "s/x#2"]
+
+
+def test_disabled_stream_costs_nothing(tmp_path):
+    clock = fakes.Clock()
+    tree = fakes.synthetic_tree(clock)
+    tracer = Tracer(tree, clock, None, TraceSink(rrd=tmp_path / "x.rrd"))
+    tracer.rec.set_enabled = None  # not used; just make sure close() then ticks do nothing
+    tracer.close()
+    tracer(tree)
+    assert tracer.ticks == 0
