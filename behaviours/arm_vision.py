@@ -12,6 +12,7 @@ from typing import Literal
 
 import numpy as np
 from py_trees.common import Status
+
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.frames import (
     camera_view_pose,
@@ -49,17 +50,18 @@ SAME_BASE_POSE_M, SAME_BASE_POSE_RAD = 2e-3, np.radians(0.1)
 
 
 def restore_registration(ctx: Context, bb) -> bool:
-    """Put this cycle's journaled hole targets back on the blackboard when the base is still docked
+    """Put this cycle's recorded hole targets back on the blackboard when the base is still docked
     where it was when the part was imaged (a resumed cycle: the part is clamped, nothing moved).
     Re-imaging would not do: holes that hold screws no longer look like holes."""
-    if ctx.journal is None or _have_targets(bb):
+    if _have_targets(bb):
         return False
-    recorded = ctx.journal.registration()
+    recorded = ctx.record.registration()
     if recorded is None:
         return False
     targets, base_pose, marker = recorded
+    base = ctx.require_cell().base
     try:
-        state, now = ctx.cell.base.state(), ctx.cell.base.pose()
+        state, now = base.state(), base.pose()
     except DeviceError:
         return False
     dt, dr = pose_distance(base_pose, now)
@@ -74,7 +76,7 @@ class AlignArm(DeviceJob):
     """Moves the arm camera so its axis is normal to the part's plane (roll, pitch from the station
     cameras), ``standoff_m`` above the screwing surface at the estimated height (paper 4.1). The
     workstation frame comes from the cell's taught T_B_WS. Already done when the hole targets of
-    this cycle exist — on the blackboard, or in the journal while the base is still docked where
+    this cycle exist — on the blackboard, or in the cycle's record while the base is still docked where
     the part was imaged (a resumed cycle) — or the flange is at the view pose."""
 
     class Params(NodeParams):
@@ -194,9 +196,9 @@ class RegisterHoles(DeviceJob):
             return Status.FAILURE
         # Holes still to screw must be seen. Not those with a verdict, nor one whose tightening was
         # interrupted: it may hold a screw now (a screw head is not a hole), and `screw` re-checks it.
-        journal = self.ctx.journal
+        record = self.ctx.record
         todo = [h for h in self.ctx.part.hole_ids
-                if journal is None or (journal.hole_status(h) is None and journal.open_attempt(h) is None)]
+                if record.hole_status(h) is None and record.open_attempt(h) is None]
         unseen = [h for h in todo if h not in reg.matches]
         if self.params.require_all_visible and unseen:
             self.feedback_message = f"hole(s) {', '.join(unseen)} not seen in the image; re-imaging"
@@ -216,9 +218,8 @@ class RegisterHoles(DeviceJob):
                 self.feedback_message = "registration gave neither a plane pose nor mm positions"
                 return Status.FAILURE
         self.bb.set(keys.HOLE_TARGETS, targets)
-        if self.ctx.journal is not None:
-            base = self.ctx.cell.base
-            self.ctx.journal.save_registration(targets, base.pose(), base.state().docked_marker or "", reg.method)
+        base = self.ctx.require_cell().base
+        self.ctx.record.save_registration(targets, base.pose(), base.state().docked_marker or "", reg.method)
         self.feedback_message = (f"{len(reg.matches)} of {len(reg.hole_ids)} holes matched, rms {reg.rms_px:.2f} px"
                                  f" ({reg.method})")
         return Status.SUCCESS

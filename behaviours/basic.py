@@ -11,12 +11,15 @@ from typing import Any, Literal
 
 import py_trees
 from py_trees.common import ComparisonExpression, Status
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
 
-_STATUS = {"success": Status.SUCCESS, "failure": Status.FAILURE, "running": Status.RUNNING}
-_OPS = {"eq": operator.eq, "ne": operator.ne, "lt": operator.lt, "le": operator.le, "gt": operator.gt,
-        "ge": operator.ge}
+#: A tree file's status words, for every node type that takes one (leaves here, decorators in the tree room).
+STATUSES = {"success": Status.SUCCESS, "failure": Status.FAILURE, "running": Status.RUNNING}
+#: A tree file's comparison words, for blackboard checks and guards.
+COMPARISONS = {"eq": operator.eq, "ne": operator.ne, "lt": operator.lt, "le": operator.le, "gt": operator.gt,
+               "ge": operator.ge}
 Op = Literal["eq", "ne", "lt", "le", "gt", "ge"]
 
 
@@ -46,7 +49,7 @@ class WaitForBlackboardParams(NodeParams):
 
 
 def _tick_counter(name: str, p: TickCounterParams, ctx: Context) -> py_trees.behaviour.Behaviour:
-    return py_trees.behaviours.TickCounter(name=name, duration=p.ticks, completion_status=_STATUS[p.then])
+    return py_trees.behaviours.TickCounter(name=name, duration=p.ticks, completion_status=STATUSES[p.then])
 
 
 def _set_bb(name: str, p: SetBlackboardParams, ctx: Context) -> py_trees.behaviour.Behaviour:
@@ -56,7 +59,7 @@ def _set_bb(name: str, p: SetBlackboardParams, ctx: Context) -> py_trees.behavio
 
 def _check_bb(name: str, p: CheckBlackboardParams, ctx: Context) -> py_trees.behaviour.Behaviour:
     return py_trees.behaviours.CheckBlackboardVariableValue(
-        name=name, check=ComparisonExpression(variable=p.key, value=p.value, operator=_OPS[p.op]))
+        name=name, check=ComparisonExpression(variable=p.key, value=p.value, operator=COMPARISONS[p.op]))
 
 
 def _wait_bb(name: str, p: WaitForBlackboardParams, ctx: Context) -> py_trees.behaviour.Behaviour:

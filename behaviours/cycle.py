@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from py_trees.common import Status
+
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
 from screwdrive.behaviours.framework.registry import NodeParams, register
@@ -12,8 +13,10 @@ from screwdrive.behaviours.framework.registry import NodeParams, register
 @register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
 class Finish(DeviceJob):
     """Parks the arm at the cell's home joints, undocks if asked, and succeeds only when every
-    hole of the part is OK in the journal (otherwise FAILURE naming the holes that are not).
-    Parking is skipped when the arm is already home."""
+    hole of the part is OK in the cycle's record (otherwise FAILURE naming the holes that are not).
+    Parking is skipped when the arm is already home.
+
+    Blackboard: reads /holes/results (declared for the tracer; the verdict is the record's)."""
 
     class Params(NodeParams):
         park: bool = True
@@ -40,12 +43,7 @@ class Finish(DeviceJob):
 
     def _verdict(self) -> Status:
         holes = self.ctx.part.hole_ids if self.ctx.part is not None else []
-        journal = self.ctx.journal
-        if journal is not None:
-            statuses = {h: journal.hole_status(h) for h in holes}
-        else:
-            results = self.bb.get(keys.HOLE_RESULTS) if self.bb.exists(keys.HOLE_RESULTS) else {}
-            statuses = {h: getattr(results.get(h), "result", None) for h in holes}
+        statuses = {h: self.ctx.record.hole_status(h) for h in holes}
         bad = {h: s or "not done" for h, s in statuses.items() if s != "ok"}
         if bad:
             self.feedback_message = "holes not OK: " + ", ".join(f"{h} ({s})" for h, s in bad.items())

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
 from screwdrive.perception.geometry import compose, invert, make_pose
 
 #: Rotation of a frame looking down at the part (camera or tool): x along part x, z along part -z.

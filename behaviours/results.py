@@ -20,9 +20,9 @@ class StationPose:
     per_camera: dict[str, dict] = field(default_factory=dict)
 
 
-@dataclass
+@dataclass(frozen=True)
 class HoleResult:
-    """One hole's outcome in this cycle."""
+    """One hole's outcome in this cycle (a new one replaces it on each change: ``dataclasses.replace``)."""
 
     id: str
     result: str = "pending"  # pending, ok, nok, operator (outcome unknown: a person must look)

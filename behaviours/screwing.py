@@ -1,25 +1,27 @@
 """Screwing every hole: iterate the registered holes, approach, tighten, retract.
 
-The journal is the recorded state here: a hole it has as done is never screwed again, an attempt
-row is committed before the screwdriver starts and its result before ``screw`` reports, and an
-attempt interrupted mid-tightening is re-checked against the controller's last result before
-anything else happens to that hole.
+The cycle's record (``ctx.record``) is the state here: a hole it has as done is never screwed
+again, an attempt is recorded before the screwdriver starts and its result before ``screw``
+reports, and an attempt interrupted mid-tightening is re-checked against the controller's last
+result before anything else happens to that hole.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Literal
 
 import numpy as np
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.frames import flange_for, offset_along_tool, pose_distance
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
 from screwdrive.behaviours.results import HoleResult
-from screwdrive.devices.interfaces import DeviceError, JobState
+from screwdrive.devices.interfaces import DeviceError, JobState, TighteningResult
 
 #: A hole whose verdict is one of these is finished for this cycle.
 FINISHED = ("ok", "nok", "operator")
@@ -31,17 +33,15 @@ def _results(bb) -> dict[str, HoleResult]:
 
 
 def _update_result(bb, hole_id: str, **changes) -> None:
+    # A new dict of new results: whoever read the previous ones (the tracer) keeps what it read.
     results = _results(bb)
-    current = results.get(hole_id) or HoleResult(hole_id)
-    for k, v in changes.items():
-        setattr(current, k, v)
-    results[hole_id] = current
+    results[hole_id] = replace(results.get(hole_id) or HoleResult(hole_id), **changes)
     bb.set(keys.HOLE_RESULTS, results)
 
 
 def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
     """The message of the deepest failed node under ``node`` that said why (a leaf's "screwdriver:
-    link down", not a retry decorator's "final failure"): what the journal records for the hole."""
+    link down", not a retry decorator's "final failure"): what the record keeps for the hole."""
     best = node.feedback_message
     while node is not None:
         if node.feedback_message and node.status == Status.FAILURE:
@@ -55,9 +55,13 @@ def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
           writes=(keys.CURRENT_HOLE, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
 class ForEachHole(py_trees.decorators.Decorator):
     """Runs its child once per registered hole, in the part file's order, with the hole's id in
-    /holes/current. Skips holes the journal has as finished (ok, nok, or flagged for the
-    operator), so a resumed cycle never redoes one. A child failure marks the hole NOK; then
-    ``on_failure: continue`` goes on with the next hole and ``stop`` fails the cycle."""
+    /holes/current. Skips holes the cycle's record has as finished (ok, nok, or flagged for the
+    operator), so a resumed cycle never redoes one. A child failure marks the hole NOK (in the
+    record and /holes/results); then ``on_failure: continue`` goes on with the next hole and
+    ``stop`` fails the cycle. Succeeds once every hole is finished; its feedback names the holes
+    that are not OK.
+
+    Blackboard: reads /holes/targets; writes /holes/current, /holes/results, /cycle/phase."""
 
     class Params(NodeParams):
         on_failure: Literal["continue", "stop"] = "continue"
@@ -95,29 +99,26 @@ class ForEachHole(py_trees.decorators.Decorator):
         if status == Status.RUNNING:
             return Status.RUNNING
         if status == Status.FAILURE:
-            if self._journal_status(self._current) not in FINISHED:
+            if self.ctx.record.hole_status(self._current) not in FINISHED:
                 reason = _deepest_failure(self.decorated) or "failed"
                 self._set_status(self._current, "nok", reason)
             if self.params.on_failure == "stop":
                 self.feedback_message = f"hole {self._current} failed; stopping (on_failure: stop)"
                 return Status.FAILURE
-        elif status == Status.SUCCESS and self._journal_status(self._current) not in FINISHED:
+        elif status == Status.SUCCESS and self.ctx.record.hole_status(self._current) not in FINISHED:
             # The child succeeded without recording the hole (a tree without `screw`): trust it.
             self._set_status(self._current, "ok", "")
         self._advance()
         return Status.RUNNING if self._current is not None else self._verdict()
 
     # -- helpers ----------------------------------------------------------------------------
-    def _journal_status(self, hole_id: str) -> str | None:
-        return self.ctx.journal.hole_status(hole_id) if self.ctx.journal is not None else None
-
     def _set_status(self, hole_id: str, status: str, message: str) -> None:
-        if self.ctx.journal is not None:
-            self.ctx.journal.set_hole_status(hole_id, status, message)
+        self.ctx.record.set_hole_status(hole_id, status, message)
         _update_result(self.bb, hole_id, result=status, message=message)
 
     def _advance(self) -> None:
-        self._current = next((h for h in self._order if self._journal_status(h) not in FINISHED), None)
+        record = self.ctx.record
+        self._current = next((h for h in self._order if record.hole_status(h) not in FINISHED), None)
         if self._current is not None:
             self.bb.set(keys.CURRENT_HOLE, self._current)
             k = self._order.index(self._current) + 1
@@ -126,7 +127,7 @@ class ForEachHole(py_trees.decorators.Decorator):
 
     def _verdict(self) -> Status:
         self.bb.set(keys.PHASE, "holes done")
-        statuses = {h: self._journal_status(h) for h in self._order}
+        statuses = {h: self.ctx.record.hole_status(h) for h in self._order}
         bad = [h for h, s in statuses.items() if s not in ("ok", None)]
         self.feedback_message = (f"{len(self._order) - len(bad)} of {len(self._order)} holes OK"
                                  + (f"; not OK: {', '.join(bad)}" if bad else ""))
@@ -141,11 +142,13 @@ class _HoleMotion(DeviceJob):
         return self.bb.get(keys.HOLE_TARGETS)[hole]
 
     def _move(self, T_B_TCP: np.ndarray) -> Step:
-        arm, T_F_TCP = self.ctx.cell.arm, self.ctx.cell.calibration.T_F_TCP.T
+        cell = self.ctx.require_cell()
+        arm, T_F_TCP = cell.arm, cell.calibration.T_F_TCP.T
         return lambda: arm.move_l(flange_for(T_B_TCP, T_F_TCP), self.params.speed, self.params.acceleration)
 
     def _at(self, T_B_TCP: np.ndarray) -> bool:
-        actual = self.ctx.cell.arm.tcp_pose(self.ctx.cell.calibration.T_F_TCP.T)
+        cell = self.ctx.require_cell()
+        actual = cell.arm.tcp_pose(cell.calibration.T_F_TCP.T)
         dt, dr = pose_distance(actual, T_B_TCP)
         return dt < AT_POSE_M and dr < AT_POSE_RAD
 
@@ -155,8 +158,11 @@ class ApproachHole(_HoleMotion):
     """Moves the screwdriver tip to the current hole: first to ``approach_mm`` above it along the
     hole's axis, then straight down to contact (``press_mm`` beyond the surface compresses the
     bit's spring). After a failed attempt it always backs off and comes in again (re-approach).
-    Already done when the tip is at contact and the hole has not been tried. Refuses a hole the
-    journal has as NOK or flagged for the operator. The paper moves between holes at 50 mm/s."""
+    Already done when the tip is at contact and the hole has not been tried, or when the record has
+    the hole as OK. Fails for a hole the record has as NOK or flagged for the operator. The paper
+    moves between holes at 50 mm/s.
+
+    Blackboard: reads /holes/current, /holes/targets."""
 
     class Params(NodeParams):
         approach_mm: float = 30.0
@@ -166,13 +172,12 @@ class ApproachHole(_HoleMotion):
 
     def steps(self) -> list[Step]:
         hole = self.bb.get(keys.CURRENT_HOLE)
-        self._verdict = self.ctx.journal.hole_status(hole) if self.ctx.journal is not None else None
+        self._verdict = self.ctx.record.hole_status(hole)
         if self._verdict in FINISHED:
             return []
         target = self._target()
         contact = offset_along_tool(target, -self.params.press_mm / 1000.0)
-        tried = self.ctx.journal.attempt_count(hole) if self.ctx.journal is not None else 0
-        if self._at(contact) and tried == 0:  # e.g. resumed while already in position
+        if self._at(contact) and self.ctx.record.attempt_count(hole) == 0:  # e.g. resumed while already in position
             return []
         pre = offset_along_tool(target, self.params.approach_mm / 1000.0)
         return [self._move(pre), self._move(contact)]
@@ -188,7 +193,9 @@ class ApproachHole(_HoleMotion):
 @register("retract", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), category="screwing")
 class Retract(_HoleMotion):
     """Moves the screwdriver tip back out along the hole's axis to ``approach_mm`` above it.
-    Already done when it is there."""
+    Already done when it is there.
+
+    Blackboard: reads /holes/current, /holes/targets."""
 
     class Params(NodeParams):
         approach_mm: float = 30.0
@@ -206,12 +213,16 @@ class Screw(DeviceJob):
     """Tightens the current hole with controller ``program``. OK only when the controller says OK
     and the final torque is inside [torque_min_nm, torque_max_nm] (when given).
 
-    Already done when the journal has the hole as OK. The attempt is journaled before the start
-    and its result before this leaf reports. An attempt left open by a crash or a halt is first
-    re-checked against the controller's last result: a newer result settles it; a controller whose
-    result counter survives a restart (``result_counter_persists``) and has not moved never
-    started; otherwise the outcome cannot be known and the hole is flagged for the operator
-    instead of screwed again."""
+    Already done when the cycle's record has the hole as OK. The attempt is recorded before the
+    start and its result, with the hole's verdict, before this leaf reports. A seated screw outside
+    the torque window is NOK for good; a rundown the controller failed (the screw is not seated) is
+    left without a verdict, so a retry may screw the hole again. An attempt left open by a crash or
+    a halt is first re-checked against the controller's last result: a newer result settles it; a
+    controller whose result counter survives a restart (``result_counter_persists``) and has not
+    moved never started; otherwise the outcome cannot be known and the hole is flagged for the
+    operator instead of screwed again. Preempted mid-tightening, it aborts the rundown.
+
+    Blackboard: reads /holes/current, /holes/targets; writes /holes/results."""
 
     class Params(NodeParams):
         program: int
@@ -226,32 +237,31 @@ class Screw(DeviceJob):
 
     # -- steps ------------------------------------------------------------------------------
     def steps(self) -> list[Step]:
-        self._hole = self.bb.get(keys.CURRENT_HOLE)
-        journal, driver = self.ctx.journal, self.ctx.require_cell().screwdriver
-        if journal is not None:
-            if journal.hole_status(self._hole) == "ok":
-                return []
-            self._recheck_open_attempt()
-            if journal.hole_status(self._hole) in FINISHED:
-                return []
+        self._hole, self._attempt_id = self.bb.get(keys.CURRENT_HOLE), None
+        record, driver = self.ctx.record, self.ctx.require_cell().screwdriver
+        if record.hole_status(self._hole) == "ok":
+            return []
+        self._recheck_open_attempt()
+        if record.hole_status(self._hole) in FINISHED:
+            return []
         return [lambda: driver.select_program(self.params.program), self._start]
 
     def _start(self):
-        driver = self.ctx.cell.screwdriver
+        driver = self.ctx.require_cell().screwdriver
         last = driver.last_result()
         self._seq_before = last.seq if last else 0
         target = self.bb.get(keys.HOLE_TARGETS)[self._hole]
-        if self.ctx.journal is not None:  # committed before the screwdriver turns
-            self._attempt_id = self.ctx.journal.start_attempt(self._hole, self.params.program, target,
-                                                              self._seq_before)
+        # Recorded before the screwdriver turns: a crash from here on leaves an open attempt that
+        # the next entry re-checks instead of screwing blindly.
+        self._attempt_id = self.ctx.record.start_attempt(self._hole, self.params.program, target, self._seq_before)
         return driver.start()
 
     def _recheck_open_attempt(self) -> None:
-        journal = self.ctx.journal
-        open_attempt = journal.open_attempt(self._hole)
+        record = self.ctx.record
+        open_attempt = record.open_attempt(self._hole)
         if open_attempt is None:
             return
-        driver = self.ctx.cell.screwdriver
+        driver = self.ctx.require_cell().screwdriver
         last = driver.last_result()
         before = open_attempt.result_seq_before or 0
         if last is not None and last.seq > before:
@@ -259,15 +269,15 @@ class Screw(DeviceJob):
         elif getattr(driver, "result_counter_persists", False) and (last.seq if last else 0) == before:
             # The controller's own result counter (it survives our restart) has not moved, and a
             # controller that started a rundown always ends it with a result: it never started.
-            journal.finish_attempt(open_attempt.id, "nok", code="NOT_STARTED",
+            record.finish_attempt(open_attempt.id, "nok", code="NOT_STARTED",
                                    message="interrupted before the screwdriver started (its result counter "
                                            "did not move)")
         else:
-            journal.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
+            record.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
                                    message="interrupted; the controller has no result for it",
                                    hole_status="operator",  # one transaction: the flag cannot be lost
                                    hole_message="tightening interrupted with no result: check the hole by hand")
-            _update_result(self.bb, self._hole, result="operator", attempts=journal.attempt_count(self._hole),
+            _update_result(self.bb, self._hole, result="operator", attempts=record.attempt_count(self._hole),
                            message="interrupted tightening, outcome unknown: operator must check")
 
     def terminate(self, new_status: Status) -> None:
@@ -277,7 +287,7 @@ class Screw(DeviceJob):
             # Record what the controller made of the aborted rundown now, while we know which
             # attempt it was; without a result the attempt stays open and is re-checked on entry.
             try:
-                last = self.ctx.cell.screwdriver.last_result()
+                last = self.ctx.require_cell().screwdriver.last_result()
             except DeviceError:
                 last = None
             if last is not None and last.seq > (self._seq_before or 0):
@@ -285,7 +295,7 @@ class Screw(DeviceJob):
             self._attempt_id = None
 
     def nothing_to_do(self) -> Status:
-        status = self.ctx.journal.hole_status(self._hole) if self.ctx.journal is not None else "ok"
+        status = self.ctx.record.hole_status(self._hole)
         if status == "ok":
             self.feedback_message = f"hole {self._hole} already OK"
             return Status.SUCCESS
@@ -295,6 +305,9 @@ class Screw(DeviceJob):
     # -- outcome ----------------------------------------------------------------------------
     def finished(self, state: JobState) -> Status:
         result = state.result
+        if self._attempt_id is None:  # the last job is always _start's, which records one
+            self.feedback_message = f"hole {self._hole}: a tightening finished without a recorded attempt"
+            return Status.FAILURE
         ok = self._record(self._attempt_id, result)
         if ok:
             self.feedback_message = f"hole {self._hole} OK: {result.torque_nm:.2f} N·m, {result.angle_deg:.0f}°"
@@ -302,35 +315,31 @@ class Screw(DeviceJob):
         return Status.FAILURE
 
     def failed(self, state: JobState) -> None:
-        if state.result is not None:
+        if state.result is not None and self._attempt_id is not None:
             self._record(self._attempt_id, state.result)
         # Without a result (the link dropped) the attempt stays open: the next entry re-checks it.
 
-    def _record(self, attempt_id: int | None, result, recovered: bool = False) -> bool:
-        """Journal a tightening result; True when it counts as OK (controller OK and in the window)."""
+    def _record(self, attempt_id: int, result: TighteningResult, recovered: bool = False) -> bool:
+        """Record a tightening result; True when it counts as OK (controller OK and in the window)."""
         in_window = ((self.params.torque_min_nm is None or result.torque_nm >= self.params.torque_min_nm)
                      and (self.params.torque_max_nm is None or result.torque_nm <= self.params.torque_max_nm))
         ok = bool(result.ok and in_window)
         code = "TORQUE_WINDOW" if result.ok and not in_window else result.code
         attained, misalignment = self._attained()
-        journal = self.ctx.journal
-        attempts = 1
-        if journal is not None and attempt_id is not None:
-            # The verdict goes in the attempt's own transaction (issue 9: a crash between two commits
-            # left a seated screw without its verdict, and the hole was screwed again on resume).
-            # A seated screw outside our torque window is NOK for quality control, never retried:
-            # tightening it again would be a double screw.
-            verdict = "ok" if ok else ("nok" if result.ok else None)
-            journal.finish_attempt(attempt_id, "ok" if ok else "nok", torque_nm=result.torque_nm,
-                                   angle_deg=result.angle_deg, code=code,
-                                   message="re-checked after an interruption" if recovered else "",
-                                   attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq,
-                                   hole_status=verdict,
-                                   hole_message="" if ok or verdict is None else
-                                   f"torque {result.torque_nm:.2f} N·m outside the window")
-            attempts = journal.attempt_count(self._hole)
-        else:
-            attempts = (_results(self.bb).get(self._hole) or HoleResult(self._hole)).attempts + 1
+        record = self.ctx.record
+        # The verdict goes with the attempt's outcome in one step: recorded apart, a crash between
+        # the two would leave a seated screw without its verdict, to be screwed again on resume.
+        # A seated screw outside our torque window is NOK for quality control, never retried:
+        # tightening it again would be a double screw.
+        verdict = "ok" if ok else ("nok" if result.ok else None)
+        record.finish_attempt(attempt_id, "ok" if ok else "nok", torque_nm=result.torque_nm,
+                              angle_deg=result.angle_deg, code=code,
+                              message="re-checked after an interruption" if recovered else "",
+                              attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq,
+                              hole_status=verdict,
+                              hole_message="" if ok or verdict is None else
+                              f"torque {result.torque_nm:.2f} N·m outside the window")
+        attempts = record.attempt_count(self._hole)
         _update_result(self.bb, self._hole, result="ok" if ok else "pending", attempts=attempts,
                        torque_nm=result.torque_nm, angle_deg=result.angle_deg, code=code,
                        misalignment_mm=misalignment, trace=tuple(result.trace))
@@ -339,13 +348,14 @@ class Screw(DeviceJob):
         return ok
 
     def _attained(self) -> tuple[np.ndarray | None, float | None]:
+        """The TCP where the arm says it is, and (on the twin only) how far the true tip really
+        was from the hole: the journal keeps both, so a report can set belief against truth."""
         cell = self.ctx.cell
         try:
             attained = cell.arm.tcp_pose(cell.calibration.T_F_TCP.T)
         except DeviceError:
             attained = None
-        world = getattr(cell, "world", None)
         misalignment = None
-        if world is not None and hasattr(world, "last_misalignment_mm"):
-            misalignment = world.last_misalignment_mm(self._hole)
+        if self.ctx.probe is not None:  # a real cell cannot know the truth: it stays None there
+            misalignment = self.ctx.probe.misalignment_mm(self._hole)
         return attained, misalignment

@@ -13,6 +13,7 @@ from typing import Literal
 import numpy as np
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.framework.compute import start_compute
 from screwdrive.behaviours.framework.context import Context
@@ -204,6 +205,6 @@ def resolve_method(param: str, ctx: Context) -> str:
     if param != "auto":
         return param
     tree_method = ctx.settings.get("method")
-    if tree_method in ("paper", "default"):
+    if isinstance(tree_method, str) and tree_method in ("paper", "default"):
         return tree_method
     return ctx.part.perception.method if ctx.part is not None else "default"

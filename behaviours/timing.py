@@ -10,6 +10,7 @@ from typing import Literal
 
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, register
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from screwdrive.dataset.train import PARTS, lights_for, parse_range, twin_station_frames
 from screwdrive.perception.detector import YoloSegDetector
 from screwdrive.perception.metrics import mask_iou
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     det = YoloSegDetector(args.model, threads=args.threads)
     rows = []
-    per = {}
+    per: dict[tuple[str, str], list[float]] = {}  # (part, camera) -> mask IoU per frame
     for seed in parse_range(args.seeds):
         lights = lights_for(seed, args.lights_off)
         for pn in PARTS:

@@ -40,6 +40,8 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from screwdrive.spec.errors import UserError
+
 SPLITS = ("train", "val", "test")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 NAME_RE = re.compile(r"^(?P<cls>.+?)[_-](?P<split>train|val|valid|test)(?:[_-].*)?$", re.IGNORECASE)
@@ -47,7 +49,7 @@ PATTERN_HELP = ("<class>_<split>_<anything>.<png|jpg|...>, split train|val|test 
                 "(e.g. assembly_object_1_train_0007_c1.png)")
 
 
-class LabelingError(ValueError):
+class LabelingError(UserError, ValueError):
     """Bad input to the labeling tool (folder, names, clicks, model files)."""
 
 
@@ -231,7 +233,8 @@ class GrabCutSegmenter:
             gc[:, 0] = gc[:, -1] = cv2.GC_BGD
             bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
             try:
-                cv2.grabCut(roi, gc, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
+                # rect is unused with GC_INIT_WITH_MASK
+                cv2.grabCut(roi, gc, (0, 0, 0, 0), bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
             except cv2.error:
                 continue
             fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)

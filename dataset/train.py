@@ -35,6 +35,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from screwdrive.trees import trees_root
 
 PARTS = ("assembly_object_1", "assembly_object_2")

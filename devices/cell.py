@@ -1,30 +1,37 @@
 """A cell: the devices of one mobile manipulator and workstation, built from a cell file by name.
 
 The cell file (``trees/cells/sim.yaml`` is the default) says which device type drives each role
-(``type: sim`` now; real adapters register more types with :func:`register_device_type` without
+(``type: sim`` for the digital twin, registered lazily by ``screwdrive.devices.sim.build`` only when a
+cell file names it; real adapters register more types with :func:`register_device_type` without
 touching behaviours), and carries the nominal geometry and calibration behaviours need to decide
 where to look: the arm camera and screwdriver extrinsics, the workstation in the arm base after a
 nominal dock, the gripper's nominal part seat, the station cameras' calibration (Alg. 1).
+
+Nothing here imports the twin: a simulated cell's truth reaches its users only as ``Cell.probe``
+(a :class:`~screwdrive.devices.probe.TruthProbe`), so production code cannot come to depend on it.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+
 from screwdrive.devices.adapters import register_real_devices
 from screwdrive.devices.clock import Clock
 from screwdrive.devices.interfaces import Arm, Camera, MobileBase, Screwdriver, Workstation
-from screwdrive.devices.sim.noise import load_noise_profile
-from screwdrive.devices.sim.scenario import Scenario
-from screwdrive.devices.sim.world import CellGeometry, Marker, SimWorld
+from screwdrive.devices.probe import TruthProbe
 from screwdrive.perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import Part, load_part
 from screwdrive.spec import schema as yamlspec
 from screwdrive.spec.schema import Mark, Problem, SpecError
+
+if TYPE_CHECKING:  # a type only: the twin is loaded when a cell file asks for it, never here
+    from screwdrive.devices.sim.scenario import Scenario
 
 ROLES = ("base", "arm", "screwdriver", "arm_camera", "workstation")
 
@@ -99,8 +106,16 @@ class Calibration:
 
 
 @dataclass(frozen=True)
+class Marker:
+    """A docking marker: the nominal docked platform pose in the map, (x, y, yaw_deg)."""
+
+    dock_pose: tuple[float, float, float]
+    workstation: str = "ws1"
+
+
+@dataclass(frozen=True)
 class TwinTruth:
-    """Twin only: true extrinsics pinned by `screwdrive calibrate --write-cell` (see SimWorld)."""
+    """Twin only: true extrinsics pinned by `screwdrive calibrate --write-cell` (devices/sim/world.py)."""
 
     T_F_C: PoseSpec
     T_F_TCP: PoseSpec
@@ -113,7 +128,7 @@ class GeometrySpec:
     markers: dict[str, Marker]
     home_q: tuple[float, float, float, float, float, float]
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    calibration_seed: int = 0  # twin only: which calibration residual this cell has (see SimWorld)
+    calibration_seed: int = 0  # twin only: which calibration residual this cell has (devices/sim/world.py)
     twin_truth: TwinTruth | None = None  # twin only: pinned true extrinsics (calibrated cells)
 
 
@@ -152,7 +167,7 @@ class Cell:
     markers: dict[str, Marker]
     clock: Clock
     part: Part
-    world: SimWorld | None = None
+    probe: TruthProbe | None = None  # the twin's truth; None on a real cell
     tick_hz: float = 20.0
     geometry: GeometrySpec | None = None
     source: str = ""
@@ -165,25 +180,34 @@ class Cell:
                 close()
 
     def operator_ack(self) -> bool:
-        """Has an operator acknowledged since the latest stop began? The twin reads its scenario's
-        ``operator_ack`` events; a real cell needs an operator-panel adapter (none yet: False)."""
-        if self.world is None:
-            return False
-        return self.world.operator_acked(self.clock.now())
+        """Has an operator acknowledged since the latest stop began? Asked of the workstation (the
+        twin's reads its scenario's ``operator_ack`` events); a station without an acknowledge
+        button answers False."""
+        acked = getattr(self.workstation, "operator_acked", None)
+        return bool(acked()) if callable(acked) else False
 
 
 @dataclass
 class BuildContext:
-    """What a device factory may use: the cell file, the clock, the world (sim), built devices."""
+    """What a device factory may use: the cell file, the clock, the truth probe a simulated device
+    leaves for the cell (None until one does), the devices built so far, and, for the twin, where
+    the cell file is, the part, the scenario and the seed its world is drawn from."""
 
     cell: CellFile
     clock: Clock
-    world: SimWorld | None
-    built: dict[str, Any]
+    probe: TruthProbe | None = None
+    built: dict[str, Any] = field(default_factory=dict)
+    source: Path | None = None
+    part: Part | None = None
+    scenario: Scenario | None = None
+    seed: int = 0
 
 
 DeviceFactory = Callable[[DeviceSpec, BuildContext], Any]
 _REGISTRY: dict[tuple[str, str], DeviceFactory] = {}
+# Device types whose module registers them when first imported: the twin's stay unloaded (numpy
+# renders, scipy, the world) until a cell file names them.
+_LAZY_TYPES: dict[str, str] = {"sim": "screwdrive.devices.sim.build"}
 
 
 def register_device_type(kind: str, type_name: str, factory: DeviceFactory) -> None:
@@ -193,29 +217,20 @@ def register_device_type(kind: str, type_name: str, factory: DeviceFactory) -> N
     _REGISTRY[(kind, type_name)] = factory
 
 
+def _load_type(type_name: str) -> None:
+    """Import the module that registers ``type_name``, if it is a lazily registered one."""
+    module = _LAZY_TYPES.get(type_name)
+    if module is not None:
+        importlib.import_module(module)
+
+
 def device_types(kind: str) -> list[str]:
+    """Every type name role ``kind`` accepts (lazily registered ones included)."""
+    for type_name in _LAZY_TYPES:
+        _load_type(type_name)
     return sorted(t for k, t in _REGISTRY if k == kind)
 
 
-def _sim_world(ctx: BuildContext) -> SimWorld:
-    if ctx.world is None:
-        raise RuntimeError("sim devices need a SimWorld")
-    return ctx.world
-
-
-def _register_sim() -> None:
-    from screwdrive.devices.sim import devices as sd
-
-    register_device_type("base", "sim", lambda s, c: sd.SimMobileBase(_sim_world(c)))
-    register_device_type("arm", "sim", lambda s, c: sd.SimArm(_sim_world(c)))
-    register_device_type("screwdriver", "sim",
-                         lambda s, c: sd.SimScrewdriver(_sim_world(c), c.built["arm"], c.built["base"]))
-    register_device_type("arm_camera", "sim",
-                         lambda s, c: sd.SimArmCamera(_sim_world(c), c.built["arm"], c.built["base"]))
-    register_device_type("workstation", "sim", lambda s, c: sd.SimWorkstation(_sim_world(c)))
-
-
-_register_sim()
 register_real_devices()  # their vendor libraries are imported only when a cell uses them
 
 
@@ -245,6 +260,7 @@ def read_cell_file(path: str | Path) -> CellFile:
         if role not in cf.devices:
             problems.append(Problem(data.value_mark("devices"), f"cell.devices: missing role {role!r}"))
     for role, spec in cf.devices.items():
+        _load_type(spec.type)
         if role not in ROLES:
             problems.append(Problem(data["devices"].key_mark(role), f"cell.devices: unknown role {role!r}"
                                     + yamlspec.did_you_mean(role, ROLES)))
@@ -261,23 +277,10 @@ def read_cell_file(path: str | Path) -> CellFile:
     return cf
 
 
-def cell_geometry(cf: CellFile, part: Part) -> CellGeometry:
-    cal, g = cf.calibration, cf.geometry
-    return CellGeometry(
-        T_M_B=g.T_M_B.T, goals=dict(g.goals), markers=dict(g.markers), T_B_WS=cal.T_B_WS.T, marker=cal.marker,
-        T_WS_P=cal.T_WS_P_nominal(part), T_WS_G=cal.gripper.T,
-        T_WS_C={n: s.T_WS_C for n, s in cal.stations.items()},
-        station_intrinsics={n: s.intrinsics.intrinsics for n, s in cal.stations.items()},
-        arm_intrinsics=cal.arm_camera.intrinsics, T_F_C=cal.T_F_C.T, T_F_TCP=cal.T_F_TCP.T,
-        home_q=tuple(g.home_q), start_pose=tuple(g.start_pose), calibration_seed=g.calibration_seed,
-        true_T_F_C=g.twin_truth.T_F_C.T if g.twin_truth else None,
-        true_T_F_TCP=g.twin_truth.T_F_TCP.T if g.twin_truth else None)
-
-
 def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Scenario | None = None,
               part: Part | None = None) -> Cell:
-    """Build a cell from its file. Sim devices share one SimWorld drawn from ``seed`` (or the
-    scenario's own seed) with the scenario's overrides and faults."""
+    """Build a cell from its file. Sim devices share one simulated world drawn from ``seed`` (or
+    the scenario's own seed) with the scenario's overrides and faults; its truth is ``Cell.probe``."""
     path = Path(path) if path is not None else default_cell_path()
     cf = read_cell_file(path)
     from screwdrive.trees import trees_root
@@ -288,13 +291,7 @@ def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Sc
             part = load_part(_resolve(src, scenario.part, trees_root() / "parts"))
         else:
             part = load_part(_resolve(path, cf.part, trees_root() / "parts"))
-    world = None
-    if any(spec.type == "sim" for spec in cf.devices.values()):
-        prof_path = _resolve(path, cf.noise_profile) if cf.noise_profile else None
-        profile = load_noise_profile(prof_path, scenario.noise if scenario else None)
-        s = scenario.seed if scenario is not None and scenario.seed is not None else seed
-        world = SimWorld.from_seed(s, profile, cell_geometry(cf, part), part, scenario, clock)
-    ctx = BuildContext(cf, clock, world, {})
+    ctx = BuildContext(cf, clock, source=path, part=part, scenario=scenario, seed=seed)
     for role in ROLES:
         spec = cf.devices[role]
         ctx.built[role] = _REGISTRY[(role, spec.type)](spec, ctx)
@@ -302,5 +299,5 @@ def load_cell(path: str | Path | None, clock: Clock, seed: int = 0, scenario: Sc
                 screwdriver=ctx.built["screwdriver"],
                 arm_camera=ctx.built["arm_camera"], workstation=ctx.built["workstation"],
                 calibration=cf.calibration, goals=dict(cf.geometry.goals), markers=dict(cf.geometry.markers),
-                clock=clock, part=part, world=world, tick_hz=cf.tick_hz, geometry=cf.geometry,
+                clock=clock, part=part, probe=ctx.probe, tick_hz=cf.tick_hz, geometry=cf.geometry,
                 source=str(path.resolve()))

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
+
 from screwdrive.perception.geometry import CameraIntrinsics
 
 JobStatus = Literal["running", "succeeded", "failed", "cancelled"]

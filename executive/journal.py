@@ -10,7 +10,8 @@ integrator hands to quality control. Rules:
   is one indexed read.
 
 Every write is its own transaction (``with self._db``), so a SIGKILL between any two statements
-leaves a consistent file.
+leaves a consistent file. A :class:`Journal` is the durable
+:class:`~screwdrive.behaviours.framework.record.CycleRecord` the cycle's leaves record through.
 """
 
 from __future__ import annotations
@@ -22,9 +23,14 @@ import sqlite3
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from screwdrive.spec.errors import UserError
+
+if TYPE_CHECKING:
+    from screwdrive.behaviours.framework.record import CycleRecord
 
 SCHEMA_VERSION = 1
 SCHEMA = """
@@ -81,8 +87,9 @@ CREATE TABLE IF NOT EXISTS registrations (
 """
 
 
-class JournalError(Exception):
-    """The journal file cannot be used (corrupt, another variant's, a newer schema)."""
+class JournalError(UserError):
+    """The journal file cannot be used (corrupt, another variant's, a newer schema): the user's
+    input, like a bad tree file, so the CLI reports it as one."""
 
 
 @dataclass(frozen=True)
@@ -213,7 +220,8 @@ class Journal:
                              (self._cycle(), hole_id, status, self.attempt_count(hole_id), message))
 
     # -- registration ---------------------------------------------------------------------
-    def save_registration(self, targets: dict[str, Any], base_pose: Any, marker: str, method: str) -> None:
+    def save_registration(self, targets: dict[str, np.ndarray], base_pose: np.ndarray, marker: str,
+                          method: str) -> None:
         """The cycle's hole targets, with where the base stood: a restarted cycle whose base has not
         moved reuses them instead of re-imaging a part whose holes now hold screws."""
         with self._db:
@@ -246,7 +254,7 @@ class Journal:
                                "ORDER BY id DESC LIMIT 1", (self._cycle(), hole_id)).fetchone()
         return self._attempt(row) if row else None
 
-    def start_attempt(self, hole_id: str, program: int, target_pose: Any, result_seq_before: int | None) -> int:
+    def start_attempt(self, hole_id: str, program: int, target_pose: np.ndarray, result_seq_before: int | None) -> int:
         with self._db:
             cur = self._db.execute(
                 "INSERT INTO attempts (cycle_id, hole_id, attempt, state, program, target_pose, "
@@ -257,7 +265,7 @@ class Journal:
 
     def finish_attempt(self, attempt_id: int, state: str, *, torque_nm: float | None = None,
                        angle_deg: float | None = None, code: str = "", message: str = "",
-                       attained_pose: Any = None, misalignment_mm: float | None = None,
+                       attained_pose: np.ndarray | None = None, misalignment_mm: float | None = None,
                        result_seq: int | None = None, hole_status: str | None = None,
                        hole_message: str = "") -> None:
         """Record an attempt's outcome; with ``hole_status``, the hole's verdict in the *same*
@@ -312,3 +320,8 @@ class Journal:
 
     def close(self) -> None:
         self._db.close()
+
+
+if TYPE_CHECKING:
+    def _is_a_cycle_record(journal: Journal) -> CycleRecord:
+        return journal  # a type checker refuses this if Journal stops satisfying the protocol

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
+
 from screwdrive.perception.geometry import invert, make_pose, transform_points
 
 

@@ -26,11 +26,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from screwdrive.spec.errors import UserError
+
 EXPECTED = ("input 'images' 1x3xHxW float32; outputs 'output0' 1x(4+nc+32)xN and 'output1' "
             "1x32x(H/4)x(W/4) (an Ultralytics YOLOv8/YOLO11 segmentation export)")
 
 
-class DetectorError(RuntimeError):
+class DetectorError(UserError, RuntimeError):
     """The model file cannot be used as a YOLO segmentation detector."""
 
 
@@ -114,9 +116,9 @@ def decode_yolo_seg(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, nam
     pred, cls, score = pred[keep], cls[keep], score[keep]
     cx, cy, bw, bh = pred[:, 0], pred[:, 1], pred[:, 2], pred[:, 3]
     xyxy = np.column_stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2])
-    idx = cv2.dnn.NMSBoxesBatched([list(map(float, [b[0], b[1], b[2] - b[0], b[3] - b[1]])) for b in xyxy],
-                                  score.astype(float).tolist(), cls.astype(int).tolist(), conf, iou)
-    idx = np.asarray(idx, dtype=int).ravel()[:max_det]
+    kept = cv2.dnn.NMSBoxesBatched([list(map(float, [b[0], b[1], b[2] - b[0], b[3] - b[1]])) for b in xyxy],
+                                   score.astype(float).tolist(), cls.astype(int).tolist(), conf, iou)
+    idx = np.asarray(kept, dtype=int).ravel()[:max_det]
     if len(idx) == 0:
         return []
     ph, pw = protos.shape[1:]
@@ -141,15 +143,16 @@ def decode_yolo_seg(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, nam
                   & (gy[:, None] >= b[1] * sy) & (gy[:, None] < b[3] * sy))
         mk[~inside] = 0.0
         M = cv2.getAffineTransform(  # original pixel centres -> proto coordinates
-            np.float32([[0, 0], [lb.orig_w, 0], [0, lb.orig_h]]),
-            np.float32([[px0, py0], [px1, py0], [px0, py1]]))
+            np.array([[0, 0], [lb.orig_w, 0], [0, lb.orig_h]], dtype=np.float32),
+            np.array([[px0, py0], [px1, py0], [px0, py1]], dtype=np.float32))
         # sample the proto mask at the original pixel centres
         A = M[:, :2]
         t = M[:, 2] + A @ np.array([0.5, 0.5]) - 0.5
         full = cv2.warpAffine(mk.astype(np.float32), np.column_stack([A, t]), (lb.orig_w, lb.orig_h),
                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
+        x0, y0, x1, y1 = (float(v) for v in ob)
         out.append(Detection(names[int(cls[i])] if int(cls[i]) < len(names) else f"class{int(cls[i])}",
-                             float(score[i]), tuple(float(v) for v in ob), full > 0.5))
+                             float(score[i]), (x0, y0, x1, y1), full > 0.5))
     return out
 
 

@@ -24,8 +24,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
 from screwdrive.perception.geometry import CameraIntrinsics
 from screwdrive.perception.part import Part
+from screwdrive.spec.errors import UserError
 
 METHODS = ("paper", "default")
 
@@ -75,7 +77,7 @@ class HoleSettings:
     extra: dict = field(default_factory=dict)
 
 
-class HoleDetectionError(ValueError):
+class HoleDetectionError(UserError, ValueError):
     """The image cannot be used for hole detection (wrong type, shape, empty)."""
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+
 from screwdrive.spec import schema as yamlspec
 from screwdrive.spec.schema import Mark, Problem, SpecError
 
@@ -75,11 +76,13 @@ class Hole:
 
     def __post_init__(self) -> None:
         nominal_diameter_mm(self.screw)
-        if self.diameter_mm is None:
-            object.__setattr__(self, "diameter_mm", clearance_diameter_mm(self.screw, self.fit))
-        if self.diameter_mm <= nominal_diameter_mm(self.screw):
-            raise ValueError(f"hole {self.id}: diameter {self.diameter_mm} mm leaves no clearance for {self.screw}")
-        if self.chamfer_mm and self.chamfer_mm < self.diameter_mm:
+        diameter_mm = self.diameter_mm
+        if diameter_mm is None:
+            diameter_mm = clearance_diameter_mm(self.screw, self.fit)
+            object.__setattr__(self, "diameter_mm", diameter_mm)
+        if diameter_mm <= nominal_diameter_mm(self.screw):
+            raise ValueError(f"hole {self.id}: diameter {diameter_mm} mm leaves no clearance for {self.screw}")
+        if self.chamfer_mm and self.chamfer_mm < diameter_mm:
             raise ValueError(f"hole {self.id}: chamfer {self.chamfer_mm} mm is smaller than the hole")
 
     @property
@@ -88,6 +91,7 @@ class Hole:
 
     @property
     def max_misalignment_mm(self) -> float:
+        assert self.diameter_mm is not None  # __post_init__ fills in the ISO 273 clearance
         return max_misalignment_mm(self.diameter_mm, self.screw_diameter_mm, self.chamfer_mm)
 
     @property
@@ -182,7 +186,7 @@ def load_part(path: str | Path) -> Part:
     """Read a part file; every problem is reported as ``path:line:col`` in one SpecError."""
     data = yamlspec.load(path)
     p = str(path)
-    if not isinstance(data, dict):
+    if not isinstance(data, yamlspec.LDict):  # every YAML mapping loads as an LDict
         raise SpecError([Problem(Mark(p, 1, 1), "a part file must be a mapping (name, label, top_face, body, holes)")])
     pf = yamlspec.parse(_PartFile, data, "part", data.mark)
     problems: list[Problem] = []

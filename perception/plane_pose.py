@@ -14,10 +14,12 @@ assumed.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
 from screwdrive.perception.geometry import CameraIntrinsics, make_pose, rotation_angle
 
 
@@ -64,7 +66,9 @@ def estimate_plane_pose(object_points_m: np.ndarray, image_points_px: np.ndarray
     # collinear holes and one more: what is left of a rectangle pattern once three holes hold
     # screws). SQPnP, then an iterative solve from the prior, take over there.
     flags = [cv2.SOLVEPNP_IPPE, cv2.SOLVEPNP_SQPNP] if n >= 4 else [cv2.SOLVEPNP_SQPNP]
-    rvecs, tvecs, errs = (), (), None
+    rvecs: Sequence[np.ndarray] = ()
+    tvecs: Sequence[np.ndarray] = ()
+    errs: np.ndarray | None = None
     for flag in flags:
         try:
             _, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist, flags=flag)
@@ -82,7 +86,7 @@ def estimate_plane_pose(object_points_m: np.ndarray, image_points_px: np.ndarray
             ok = False
         if ok:
             rvecs, tvecs, errs = (rv,), (tv,), None
-    sols = []
+    sols: list[tuple[float, np.ndarray, np.ndarray]] = []
     for rv, tv, e in zip(rvecs, tvecs, np.ravel(errs) if errs is not None else [0] * len(rvecs),
                          strict=False):
         if float(tv.ravel()[2]) <= 0:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
+
 from screwdrive.perception.geometry import CameraIntrinsics
 from screwdrive.perception.holes import HoleDetections
 from screwdrive.perception.part import Part
@@ -307,7 +308,7 @@ def _map(h: np.ndarray, cad: np.ndarray) -> np.ndarray:
     return np.stack([c * x - si * y + tx, si * x + c * y + ty], axis=-1)
 
 
-def _assign(pred: np.ndarray, det: np.ndarray, tau: float):
+def _assign(pred: np.ndarray, det: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One-to-one assignment of predicted CAD holes to detections with a truncated cost."""
     D = np.linalg.norm(pred[:, None, :] - det[None, :, :], axis=-1)
     cost = np.minimum(D, tau) ** 2
@@ -365,7 +366,8 @@ def register_robust(detections: HoleDetections, part: Part, expected_rotation_de
     cost = np.where(inl, d2, tau ** 2).sum(1)
     order = np.lexsort((cost, -count))
     # re-score the best few distinct hypotheses one-to-one, then refine
-    cands = []
+    # (hypothesis, similarity, mapped CAD holes, matched CAD rows, matched detections, rms px)
+    cands: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] = []
     for k in order:
         if len(cands) >= s.top_k or count[k] < 2:
             break

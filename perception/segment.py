@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from screwdrive.perception.detector import Detection
 
 
@@ -34,8 +35,8 @@ def segment_part(image: np.ndarray, label: str, min_area_fraction: float = 0.002
     min_area = min_area_fraction * small.shape[0] * small.shape[1]
     hi = float(np.percentile(vals, 99.5))
     for thr in (otsu, 0.5 * (otsu + hi), 0.25 * otsu + 0.75 * hi):  # the part is the brightest grey
-        cand = ((v > thr) & grey).astype(np.uint8) * 255
-        cand = cv2.morphologyEx(cand, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+        bright = ((v > thr) & grey).astype(np.uint8) * 255
+        cand = cv2.morphologyEx(bright, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
         contours, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         for c in contours:
             area = cv2.contourArea(c)

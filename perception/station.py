@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
 from screwdrive.perception.detector import Detection
 from screwdrive.perception.holes import to_gray
 from screwdrive.perception.segment import segment_part
@@ -90,7 +91,7 @@ def robust_edges(gray: np.ndarray, box: tuple[int, int, int, int], mask: np.ndar
     xa, xb = x0 + m, x1 - m
     pad = 6
     ya, yb = max(y0 - pad, 1), min(y1 + pad, gray.shape[0] - 1)
-    roi = gray[ya:yb, xa:xb].astype(np.float32)
+    roi: np.ndarray = gray[ya:yb, xa:xb].astype(np.float32)
     if roi.shape[0] < 5 or roi.shape[1] < 2:
         return np.zeros((0, 2))
     roi = cv2.GaussianBlur(roi, (0, 0), sigmaX=0.01 + s.smooth_sigma, sigmaY=s.smooth_sigma)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from screwdrive.devices.cell import load_cell
 from screwdrive.devices.clock import VirtualClock
 from screwdrive.devices.sim.render import ArmRenderOptions, render_arm_view
@@ -59,7 +60,7 @@ def main() -> None:
                 for name, cam in cell.workstation.cameras.items():
                     _save(folder, f"{part_name}_station_{name}", _run_to(clock, cam.capture()).result.image)
                 # screwed holes: the same view rendered with screws in holes 1 and 3
-                w = cell.world
+                w = cell.probe.world  # twin-only: the true extrinsics and part pose
                 T_B_C = compose(cell.arm.flange_pose(), w.T_F_C)
                 T_C_P = compose(invert(T_B_C), w.T_B_P(cell.base.pose()))
                 r = render_arm_view(part, T_C_P, cell.arm_camera.intrinsics, np.random.default_rng(args.seed),

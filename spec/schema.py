@@ -21,6 +21,8 @@ from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
+from screwdrive.spec.errors import UserError
+
 
 @dataclass(frozen=True)
 class Mark:
@@ -45,7 +47,7 @@ class Problem:
         return f"{self.mark}: {self.message}"
 
 
-class SpecError(Exception):
+class SpecError(UserError):
     """One or more problems in user-written files; ``str()`` lists them one per line."""
 
     def __init__(self, problems: Iterable[Problem]):
@@ -187,7 +189,7 @@ def type_name(tp: Any) -> str:
     if origin is dict:
         k, v = get_args(tp) or (str, Any)
         return f"mapping[{type_name(k)}, {type_name(v)}]"
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return tp.__name__
     if tp is Any:
         return "any"
@@ -295,7 +297,7 @@ class Converter:
                 vm = value.value_mark(k) if isinstance(value, LDict) else mark
                 out[self.convert(k, ktp, km, f"{what} key")] = self.convert(v, vtp, vm, f"{what}.{k}")
             return out
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             if not isinstance(value, dict):
                 self.error(mark, f"{what}: expected a mapping ({type_name(tp)}), got {_describe(value)}")
                 return None

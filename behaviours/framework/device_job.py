@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports
 from screwdrive.devices.interfaces import DeviceError, Job, JobState

@@ -9,7 +9,7 @@ screwdriver kolver_serial  :class:`screwdrive.devices.adapters.kolver.KolverSeri
 screwdriver kolver_io      :class:`screwdrive.devices.adapters.kolver.KolverIO` (I/O of the device named by ``arm:``)
 arm_camera  pylon          :class:`screwdrive.devices.adapters.cameras.PylonCamera`
 arm_camera  opencv         :class:`screwdrive.devices.adapters.cameras.OpenCVCamera`
-workstation station_tcp    :class:`screwdrive.devices.station.link.StationClient`
+workstation station_tcp    :class:`screwdrive.devices.station.client.StationClient`
 =========== ============== =========================================
 
 Each device entry's settings are under ``options:``. Camera intrinsics come from the cell file's
@@ -64,7 +64,7 @@ def register_real_devices() -> None:
         return make_opencv("arm_camera", _opts(spec), ctx.clock, ctx.cell.calibration.arm_camera.intrinsics)
 
     def station(spec: Any, ctx: Any) -> Any:
-        from screwdrive.devices.station.link import make_station_tcp
+        from screwdrive.devices.station.client import make_station_tcp
 
         k = {n: s.intrinsics.intrinsics for n, s in ctx.cell.calibration.stations.items()}
         return make_station_tcp("workstation", _opts(spec), ctx.clock, intrinsics=k)

@@ -14,15 +14,22 @@ grabbing run on the adapter's worker thread; ``capture()`` returns a job at once
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import DeviceError, Frame, Job
 from screwdrive.perception.geometry import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+_Config = TypeVar("_Config", bound="DataclassInstance")
 
 
 def intrinsics_from(d: dict | CameraIntrinsics) -> CameraIntrinsics:
@@ -69,7 +76,7 @@ class OpenCVCamera:
             raise DeviceError(self.name, "unreachable", f"cannot open camera {dev!r}: unplugged, wrong device, "
                                                         "or in use by another program?")
         if not is_file:
-            cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*self.cfg.fourcc))
+            cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*self.cfg.fourcc))
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.cfg.width)
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.cfg.height)
             if self.cfg.exposure is not None:
@@ -145,10 +152,10 @@ class PylonCamera:
             # emulated cameras lack some nodes; the rest still applies
             with contextlib.suppress(Exception):
                 getattr(cam, node).SetValue(value)
-        for node, value in (("ExposureTime", self.cfg.exposure_us), ("ExposureTimeAbs", self.cfg.exposure_us),
-                            ("Gain", self.cfg.gain_db)):
+        for node, number in (("ExposureTime", self.cfg.exposure_us), ("ExposureTimeAbs", self.cfg.exposure_us),
+                             ("Gain", self.cfg.gain_db)):
             with contextlib.suppress(Exception):
-                getattr(cam, node).SetValue(float(value))
+                getattr(cam, node).SetValue(float(number))
         return cam
 
     def capture(self) -> Job:
@@ -178,8 +185,8 @@ class PylonCamera:
                 self._cam.Close()
 
 
-def _split(config: dict, cls: type) -> tuple[Any, CameraIntrinsics | None]:
-    known = set(cls.__dataclass_fields__)
+def _split(config: dict, cls: type[_Config]) -> tuple[_Config, CameraIntrinsics | None]:
+    known = {f.name for f in dataclasses.fields(cls)}
     unknown = set(config) - known - {"type", "intrinsics"}
     if unknown:
         raise ValueError(f"{cls.__name__}: unknown setting(s) {', '.join(sorted(unknown))}")
@@ -190,14 +197,16 @@ def _split(config: dict, cls: type) -> tuple[Any, CameraIntrinsics | None]:
 def make_opencv(name: str, config: dict, clock: Any = None, intrinsics: CameraIntrinsics | None = None) -> OpenCVCamera:
     """Cell-file factory for ``type: opencv``; intrinsics from the cell file's calibration."""
     cfg, k = _split(config, OpenCVConfig)
-    if (k or intrinsics) is None:
+    k = k or intrinsics
+    if k is None:
         raise ValueError(f"{name}: opencv camera needs intrinsics from the cell file")
-    return OpenCVCamera(name, cfg, k or intrinsics, clock)
+    return OpenCVCamera(name, cfg, k, clock)
 
 
 def make_pylon(name: str, config: dict, clock: Any = None, intrinsics: CameraIntrinsics | None = None) -> PylonCamera:
     """Cell-file factory for ``type: pylon`` (arm camera)."""
     cfg, k = _split(config, PylonConfig)
-    if (k or intrinsics) is None:
+    k = k or intrinsics
+    if k is None:
         raise ValueError(f"{name}: pylon camera needs intrinsics from the cell file")
-    return PylonCamera(name, cfg, k or intrinsics, clock)
+    return PylonCamera(name, cfg, k, clock)

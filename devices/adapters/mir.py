@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import BaseState, DeviceError, Job, failed_job
 
@@ -287,7 +288,10 @@ class MirBase:
         if name not in found:
             raise DeviceError(self.name, "no_mission",
                               f"the robot has no mission named {name!r} (it has: {', '.join(sorted(map(str, found)))})")
-        return found[name]
+        guid = found[name]
+        if not guid:
+            raise DeviceError(self.name, "protocol", f"/missions lists {name!r} without a guid")
+        return str(guid)
 
     def _mission_job(self, what: str, mission: str, params: list, after: tuple[str, str | None]) -> Job:
         if self._stop.is_set():
@@ -305,8 +309,8 @@ class MirBase:
             guid = self._mission_guid(mission)
             j.check_cancelled()
             st = self.refresh()
-            if st is None:
-                self._snapshot()  # raises the link fault
+            if st is None:  # raises the link fault, unless the last status is still fresh (as queries do)
+                st = self._snapshot()
             sid = st.get("state_id")
             if sid == EMERGENCY_STOP:
                 j.fail("emergency_stop", f"{what}: base is in emergency stop; release it, then clear")
@@ -320,7 +324,7 @@ class MirBase:
                     self._docked = None
             if sid == PAUSE:  # paused by our own stop(): resuming is part of the new command
                 self.http.request("PUT", "/status", {"state_id": READY})
-            body = {"mission_id": guid}
+            body: dict[str, Any] = {"mission_id": guid}
             if params:
                 body["parameters"] = params
             queued = self.http.request("POST", "/mission_queue", body)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import ArmSafety, DeviceError, Job, failed_job
 

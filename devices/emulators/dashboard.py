@@ -18,12 +18,16 @@ import socketserver
 import threading
 import time
 
+from screwdrive.devices.serving import BackgroundServer, Served
+
 log = logging.getLogger(__name__)
 
 GREETING = "Connected: Universal Robots Dashboard Server"
 
 
-class DashboardEmulator:
+class DashboardEmulator(Served):
+    """Binds when built; :meth:`start` serves on a daemon thread, one thread per connection."""
+
     def __init__(self, host: str = "127.0.0.1", port: int = 0, unlock_wait_s: float = 5.0) -> None:
         self.unlock_wait_s = unlock_wait_s
         self.lock = threading.Lock()
@@ -51,32 +55,7 @@ class DashboardEmulator:
                     if cmd == "quit":
                         return
 
-        class Server(socketserver.ThreadingTCPServer):
-            allow_reuse_address = True
-            daemon_threads = True
-
-        self.server = Server((host, port), Handler)
-        self._thread: threading.Thread | None = None
-
-    @property
-    def port(self) -> int:
-        return self.server.server_address[1]
-
-    def start(self) -> DashboardEmulator:
-        self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1},
-                                        name="dashboard-emulator", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
-
-    def __enter__(self) -> DashboardEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+        self._serving = BackgroundServer(Handler, host, port, name="dashboard-emulator")
 
     # -- faults --------------------------------------------------------------------------------
     def protective_stop(self, cause_persists: bool = False) -> None:

@@ -27,6 +27,8 @@ import time
 import tty
 from dataclasses import dataclass
 
+from screwdrive.devices.emulators.faults import set_fault_switches
+
 log = logging.getLogger(__name__)
 
 DEFAULT_LINK = "/tmp/screwdrive-kolver"
@@ -48,7 +50,8 @@ class KolverEmulator:
                  seed: int = 0, result_template: str = RESULT_TEMPLATE, faults: dict | None = None) -> None:
         self.tighten_s, self.target = tighten_s, target_torque_nm
         self.template = result_template
-        self.faults = KolverFaults(**(faults or {}))
+        self.faults = KolverFaults()
+        set_fault_switches(self.faults, faults or {}, "Kolver")
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
         self.master, self._slave = os.openpty()
@@ -78,10 +81,7 @@ class KolverEmulator:
 
     def set_faults(self, **kw: object) -> None:
         with self._lock:
-            for k, v in kw.items():
-                if not hasattr(self.faults, k):
-                    raise ValueError(f"unknown Kolver emulator fault {k!r}")
-                setattr(self.faults, k, v)
+            set_fault_switches(self.faults, kw, "Kolver")
 
     def _send(self, text: str) -> None:
         with self._lock:

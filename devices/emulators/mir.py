@@ -31,6 +31,9 @@ from dataclasses import asdict, dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+from screwdrive.devices.emulators.faults import set_fault_switches
+from screwdrive.devices.serving import BackgroundServer, Served
+
 log = logging.getLogger(__name__)
 
 API = "/api/v2.0.0"
@@ -167,7 +170,7 @@ class _Robot:
         return {k: v for k, v in e.items() if not k.startswith("_")}
 
 
-class MirEmulator:
+class MirEmulator(Served):
     """Start with :meth:`start` (serves on a daemon thread), stop with :meth:`stop`."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, user: str = "distributor",
@@ -180,43 +183,15 @@ class MirEmulator:
         self.requests = 0
         if faults:
             self.set_faults(**faults)
-        self.server = ThreadingHTTPServer((host, port), _make_handler(self))
-        self.server.daemon_threads = True
-        self._thread: threading.Thread | None = None
-
-    @property
-    def port(self) -> int:
-        return self.server.server_address[1]
-
-    @property
-    def host(self) -> str:
-        return self.server.server_address[0]
+        self._serving = BackgroundServer(_make_handler(self), host, port, name="mir-emulator",
+                                         server_class=ThreadingHTTPServer)
 
     def set_faults(self, **kw: Any) -> MirFaults:
         with self.lock:
-            for k, v in kw.items():
-                if not hasattr(self.robot.faults, k):
-                    raise ValueError(f"unknown MiR emulator fault {k!r} (known: {', '.join(asdict(MirFaults()))})")
-                setattr(self.robot.faults, k, type(getattr(self.robot.faults, k))(v))
+            set_fault_switches(self.robot.faults, kw, "MiR")
             if "error_state" in kw and not kw["error_state"] and self.robot.state_id == 12:
                 pass  # stays in error until the client clears it, like the robot
             return MirFaults(**asdict(self.robot.faults))
-
-    def start(self) -> MirEmulator:
-        self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1},
-                                        name="mir-emulator", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
-
-    def __enter__(self) -> MirEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # -- request handling (called from handler threads) ----------------------------------------
     def handle(self, method: str, path: str, headers: Any, body: bytes) -> tuple[int, Any]:
@@ -298,14 +273,14 @@ class MirEmulator:
                 return 204, None
         m = re.fullmatch(r"/mission_queue/(\d+)", path)
         if m:
-            e = next((e for e in r.queue if e["id"] == int(m.group(1))), None)
-            if e is None:
+            entry = next((q for q in r.queue if q["id"] == int(m.group(1))), None)
+            if entry is None:
                 return 404, {"error_code": "404", "error_human": f"Mission queue entry {m.group(1)} not found"}
             if method == "GET":
-                return 200, r.entry(e)
+                return 200, r.entry(entry)
             if method == "DELETE":
-                if e["state"] in ("Pending", "Executing"):
-                    r._end(e, "Aborted", "Aborted by user", r.state_id if r.state_id in (4, 10) else 3)
+                if entry["state"] in ("Pending", "Executing"):
+                    r._end(entry, "Aborted", "Aborted by user", r.state_id if r.state_id in (4, 10) else 3)
                 return 204, None
         return 404, {"error_code": "404", "error_human": f"No such resource {method} {path}"}
 

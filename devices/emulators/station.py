@@ -1,4 +1,4 @@
-"""Emulated workstation hardware for :class:`screwdrive.devices.station.link.StationServer`.
+"""Emulated workstation hardware for :class:`screwdrive.devices.station.server.StationServer`.
 
 The cameras serve images rendered by the twin's renderer (``screwdrive.devices.sim.render``) of the cell
 file's part, seated nominally in the gripper, seen from each station camera's nominal pose, so the
@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from screwdrive.perception.geometry import CameraIntrinsics, compose, invert
 
 

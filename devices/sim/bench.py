@@ -6,6 +6,7 @@ import time
 
 import cv2
 import numpy as np
+
 from screwdrive.devices.sim.render import render_arm_view, render_station_view
 from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import load_part

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
 from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
 from screwdrive.devices.sim.world import SimWorld
 from screwdrive.perception.geometry import compose, invert, make_pose, pose_from_euler

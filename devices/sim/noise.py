@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
 from screwdrive.spec import schema as yamlspec
 from screwdrive.spec.schema import LDict, Mark, Problem, SpecError
 

@@ -30,6 +30,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from scipy.special import ndtri
+
 from screwdrive.perception.geometry import CameraIntrinsics, make_pose, transform_points
 from screwdrive.perception.part import Part
 

@@ -35,15 +35,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from screwdrive.devices.interfaces import TighteningResult
+from screwdrive.devices.sim.probe import require_twin_world, twin_world
 from screwdrive.devices.sim.world import AttemptTruth, Event, WorldStats
+from screwdrive.spec.errors import UserError
 
 FORMAT = "screwdrive-sim-state"
 VERSION = 1
 
 
-class SimStateError(Exception):
-    """The state file cannot be used (unreadable, another seed's or another part's)."""
+class SimStateError(UserError):
+    """The state file cannot be used (unreadable, another seed's or another part's): the user's
+    ``--sim-state`` argument is wrong, so the CLI reports it as invalid input."""
 
 
 def _m(T: Any) -> list:
@@ -85,7 +89,7 @@ def _result_from(d: dict | None) -> TighteningResult | None:
 
 def activity(cell: Any) -> list[str]:
     """What the twin's devices are physically doing now (the phase of a kill point)."""
-    world, out = cell.world, []
+    world, out = require_twin_world(cell, "the sim state"), []
     base, arm, driver = cell.base, cell.arm, cell.screwdriver
     m = getattr(base, "_motion", None)
     if m is not None:
@@ -105,7 +109,7 @@ def activity(cell: Any) -> list[str]:
 
 def snapshot(cell: Any) -> dict:
     """The twin's physical state now, as plain JSON data."""
-    w = cell.world
+    w = require_twin_world(cell, "the sim state")
     base, arm, driver, ws = cell.base, cell.arm, cell.screwdriver, cell.workstation
     base_pose = base._current_pose()
     arm_pose, arm_q = arm._current()
@@ -147,7 +151,7 @@ def snapshot(cell: Any) -> dict:
 def restore(cell: Any, state: dict) -> None:
     """Put ``state`` (from :func:`snapshot`) into the twin. A tightening that was running is
     completed by the controller on its own (see the module notes)."""
-    w = cell.world
+    w = require_twin_world(cell, "the sim state")
     if state.get("format") != FORMAT:
         raise SimStateError("not a screwdrive sim-state file")
     if int(state.get("version", 0)) > VERSION:
@@ -234,7 +238,7 @@ class SimStateStore:
     """Keeps one cell's twin in step with its file: loads it at attach, saves on change."""
 
     def __init__(self, path: str | Path, cell: Any):
-        if getattr(cell, "world", None) is None:
+        if twin_world(cell) is None:
             raise SimStateError("--sim-state needs the digital twin (a cell with simulated devices)")
         self.path, self.cell = Path(path), cell
         self.loaded = False
@@ -252,7 +256,7 @@ class SimStateStore:
             except SimStateError as exc:
                 raise SimStateError(f"{store.path}: {exc}") from None
             store.loaded = True
-        cell.world.on_change.append(store.save_if_changed)
+        require_twin_world(cell).on_change.append(store.save_if_changed)
         store.save_if_changed()
         return store
 

@@ -17,7 +17,10 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from screwdrive.devices.cell import Marker
 from screwdrive.devices.clock import Clock, VirtualClock
+from screwdrive.devices.probe import TruthEvent
 from screwdrive.devices.sim.noise import NoiseProfile
 from screwdrive.devices.sim.scenario import Fault, Scenario
 from screwdrive.perception.geometry import CameraIntrinsics, compose, invert, make_pose, pose_from_euler
@@ -37,14 +40,6 @@ def perturb(T: np.ndarray, rng: np.random.Generator, sigma_t_m: float, sigma_r_d
     dt = rng.normal(0.0, sigma_t_m, 3)
     dr = rng.normal(0.0, np.radians(sigma_r_deg), 3)
     return compose(T, make_pose(Rotation.from_rotvec(dr), dt))
-
-
-@dataclass(frozen=True)
-class Marker:
-    """A docking marker: the nominal docked platform pose in the map, (x, y, yaw_deg)."""
-
-    dock_pose: tuple[float, float, float]
-    workstation: str = "ws1"
 
 
 @dataclass
@@ -81,13 +76,8 @@ class CellGeometry:
         return compose(planar_pose(x, y, yaw), self.T_M_B, self.T_B_WS)
 
 
-@dataclass(frozen=True)
-class Event:
-    t: float
-    kind: str
-    device: str
-    message: str = ""
-    data: dict[str, Any] = field(default_factory=dict)
+# The world logs the probe's own event type, so its probe hands the log out without copying.
+Event = TruthEvent
 
 
 @dataclass

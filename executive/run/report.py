@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import py_trees
+
 from screwdrive.behaviours import keys
 from screwdrive.executive.run.runner import RunResult
 from screwdrive.executive.run.session import Session
@@ -56,8 +57,8 @@ def summary(session: Session, result: RunResult) -> dict:
         "holes": hole_rows(session),
         "safety_stops": safety_rows(),
     }
-    if session.world is not None:
-        stats = session.world.stats
+    if session.probe is not None:  # the twin counts what a real cell cannot see
+        stats = session.probe.stats()
         out["double_screws"] = stats.double_screws
         out["motion_commands_during_stop"] = stats.motion_commands_during_stop
         out["screws_started_during_stop"] = stats.screws_started_during_stop

@@ -17,10 +17,11 @@ from typing import Literal
 
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.devices.clock import Clock
+from screwdrive.executive.run.observer import StatusObserver, Subscriber
 
 Outcome = Literal["success", "failure", "time_limit", "interrupted"]
-EXIT_CODES: dict[str, int] = {"success": 0, "failure": 1, "time_limit": 1}
 
 
 @dataclass
@@ -34,12 +35,6 @@ class RunResult:
     message: str = ""
     signal_name: str = ""
     extra: dict = field(default_factory=dict)
-
-    @property
-    def exit_code(self) -> int:
-        if self.outcome == "interrupted":
-            return 128 + (signal.Signals[self.signal_name].value if self.signal_name else signal.SIGINT.value)
-        return EXIT_CODES[self.outcome]
 
 
 class StopRequest:
@@ -94,8 +89,10 @@ TickHandler = Callable[[py_trees.trees.BehaviourTree], None]
 class Runner:
     """Ticks ``tree`` every ``1 / rate_hz`` seconds of ``clock`` until done.
 
-    ``post_tick`` handlers run after every tick (tracer, progress); ``max_time_s`` is measured
-    on the run's clock.
+    ``observer`` is the tree's one ``StatusObserver``: ``runner.subscribe(fn)`` has ``fn`` called
+    with each tick's status changes (progress lines, tracer, harness) without walking the tree.
+    ``post_tick`` handlers run after every tick with the tree itself (for checks that read the
+    tree's count or stop the run); ``max_time_s`` is measured on the run's clock.
     """
 
     tree: py_trees.trees.BehaviourTree
@@ -104,10 +101,16 @@ class Runner:
     max_time_s: float | None = None
     post_tick: list[TickHandler] = field(default_factory=list)
     stop: StopRequest = field(default_factory=StopRequest)
+    observer: StatusObserver = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+        self.observer = StatusObserver.attach(self.tree)
+
+    def subscribe(self, subscriber: Subscriber) -> Subscriber:
+        """Call ``subscriber(TickChanges)`` after every tick (see ``screwdrive.executive.run.observer``)."""
+        return self.observer.subscribe(subscriber)
 
     def halt(self) -> None:
         """Stop every running behaviour (their terminate() stops the devices)."""

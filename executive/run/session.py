@@ -5,21 +5,26 @@ from __future__ import annotations
 
 import concurrent.futures
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import py_trees
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.devices.cell import Cell, load_cell, read_cell_file
 from screwdrive.devices.clock import Clock, VirtualClock, WallClock
-from screwdrive.devices.sim.scenario import Scenario, load_scenario
+from screwdrive.devices.probe import TruthProbe
 from screwdrive.executive.journal import Journal, JournalError
 from screwdrive.executive.run.runner import Runner, RunResult
 from screwdrive.executive.tree.loader import Variant, build_tree, load_variant
 from screwdrive.perception.part import Part, load_part
 from screwdrive.spec.schema import Mark, Problem, SpecError
 from screwdrive.trees import trees_root
+
+if TYPE_CHECKING:  # a type only: the twin's scenario module loads when a run names a scenario
+    from screwdrive.devices.sim.scenario import Scenario
 
 DEFAULT_CELL = "cells/sim.yaml"
 
@@ -60,8 +65,9 @@ class Session:
     sim_state: Any = None  # screwdrive.devices.sim.state.SimStateStore with --sim-state (issue 9), else None
 
     @property
-    def world(self):
-        return self.cell.world
+    def probe(self) -> TruthProbe | None:
+        """The twin's truth (``Cell.probe``); None on a real cell."""
+        return self.cell.probe
 
     def execute(self, runner: Runner, setup_timeout: float = 15.0) -> RunResult:
         """Set the tree up, run it to the end with ``runner``, shut it down. The one place a session
@@ -93,16 +99,27 @@ def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
     return variant.cell or trees_root() / DEFAULT_CELL
 
 
-def _operator_ack(cell: Cell):
-    """Operator acknowledgements: the twin's scenario on a simulated cell. A real cell's come
-    from the workstation (its acknowledge button) when its link offers one."""
-    world = cell.world
-    if world is not None:
-        return lambda since: any(since <= t <= cell.clock.now() for t in world.ack_times())
+def _operator_ack(cell: Cell) -> Callable[[float], bool]:
+    """Operator acknowledgements come from the workstation (its acknowledge button) when its link
+    offers one; the twin's workstation answers from its scenario's ``operator_ack`` events. A
+    simulated world beside a station without a button (an emulated cell) has the scenario's
+    operator answer through the probe."""
     station_ack = getattr(cell.workstation, "operator_acknowledged", None)
     if callable(station_ack):
         return station_ack
+    if cell.probe is not None:
+        return cell.probe.operator_acknowledged
     return lambda since: False
+
+
+def _is_scenario(value: Any) -> bool:
+    """A loaded scenario (not a path or a name of one), told apart without importing the twin when
+    no scenario was asked for."""
+    if value is None:
+        return False
+    from screwdrive.devices.sim.scenario import Scenario
+
+    return isinstance(value, Scenario)
 
 
 def make_clock(cell_file, cell_path: Path) -> Clock:
@@ -133,7 +150,9 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
     cell_path = cell_path_for(variant, cell)
     cell_file = read_cell_file(cell_path)
     clock = make_clock(cell_file, cell_path)
-    if scenario is not None and not isinstance(scenario, Scenario):
+    if scenario is not None and not _is_scenario(scenario):
+        from screwdrive.devices.sim.scenario import load_scenario
+
         scenario = load_scenario(resolve_tree_path(scenario))
     the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
     part = part or the_cell.part
@@ -157,14 +176,15 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
     if not resumed and not nothing_to_resume:
         jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
     executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
-    ctx = Context(clock=clock, cell=the_cell, part=part, journal=jr, variant=variant.variant,
-                  settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell))
+    ctx = Context(clock=clock, cell=the_cell, part=part, record=jr, variant=variant.variant,
+                  settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell),
+                  probe=the_cell.probe)
     bt = build_tree(variant, ctx)
     ctx.tick_source = lambda: bt.count
     if store is not None:  # issue 9: each tick's physical changes are on disk before the next tick
         bt.add_post_tick_handler(store.on_tick)
     return Session(variant, ctx, bt, clock, rate_hz or the_cell.tick_hz, cell_path, seed, the_cell, part, jr,
-                   scenario if isinstance(scenario, Scenario) else None, resumed, out or journal_path.parent,
+                   scenario if _is_scenario(scenario) else None, resumed, out or journal_path.parent,
                    nothing_to_resume=nothing_to_resume, _executor=executor, sim_state=store)
 
 

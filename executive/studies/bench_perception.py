@@ -57,6 +57,7 @@ def _station_camera():
 
 def _arm_pose(rng, rot_deg: float, tilt_deg: float = 2.0, z_m: float = 0.25):
     from scipy.spatial.transform import Rotation
+
     from screwdrive.perception.geometry import make_pose
 
     R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(
@@ -66,6 +67,7 @@ def _arm_pose(rng, rot_deg: float, tilt_deg: float = 2.0, z_m: float = 0.25):
 
 def _nominal_pose(rot_deg: float, z_m: float = 0.25):
     from scipy.spatial.transform import Rotation
+
     from screwdrive.perception.geometry import make_pose
 
     return make_pose(np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler("z", rot_deg, degrees=True).as_matrix(),
@@ -195,6 +197,7 @@ def _registration_trials(part, trials, rng, rot_max, missing, extra, methods, no
 
 def _station_images(part, n, rng, methods):
     from scipy.spatial.transform import Rotation
+
     from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
     from screwdrive.perception.geometry import make_pose
     from screwdrive.perception.station import estimate_station_pose
@@ -245,6 +248,7 @@ def _rms(x):
 def run_bench(args) -> int:
     """Run every measurement and print the table (or JSON)."""
     import cv2
+
     from screwdrive.perception.part import load_part
 
     try:

@@ -23,13 +23,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from screwdrive.devices.sim.scenario import Fault, Scenario, Trigger
+from screwdrive.devices.sim.scenario import Fault, FaultKind, Phase, Scenario, Trigger
 
 TREE = "assembly_object_1"
-PHASES = ("navigating", "docking", "arm_moving", "tightening", "capturing")
+PHASES: tuple[Phase, ...] = ("navigating", "docking", "arm_moving", "tightening", "capturing")
 #: how many times each phase starts in a nominal assembly_object_1 cycle (for occurrences)
 PHASE_COUNTS = {"navigating": 1, "docking": 1, "arm_moving": 25, "tightening": 8, "capturing": 3}
-STOP_KINDS = ("base_safety_stop", "arm_protective_stop")
+STOP_KINDS: tuple[FaultKind, ...] = ("base_safety_stop", "arm_protective_stop")
 
 
 # -- safety -----------------------------------------------------------------------------------
@@ -42,8 +42,9 @@ def safety_scenario(seed: int) -> tuple[Scenario, bool]:
         kind = r.choice(STOP_KINDS)
         clear = round(r.uniform(0.3, 8.0), 2)
         if r.random() < 0.25:
-            at = Trigger(time=round(r.uniform(0.0, 75.0), 2))
-            ack_at = Trigger(time=round(at.time + clear + r.uniform(0.1, 5.0), 2))
+            t = round(r.uniform(0.0, 75.0), 2)
+            at = Trigger(time=t)
+            ack_at = Trigger(time=round(t + clear + r.uniform(0.1, 5.0), 2))
         else:
             phase = r.choice(PHASES)
             occ = r.randint(1, PHASE_COUNTS[phase])
@@ -100,14 +101,14 @@ def run_safety_seed(seed: int, tree: str = TREE, max_time_s: float = 250.0) -> S
 
     scenario, acked_all = safety_scenario(seed)
     res = run_tree(tree, seed=seed, scenario=scenario, max_time_s=max_time_s)
-    w = res.world
+    w = res.twin
     fired = [fs for fs in w.faults if fs.fault.kind in STOP_KINDS and fs.start is not None
              and fs.start <= w.clock.now()]
     need_op = any(fs.fault.kind == "arm_protective_stop" or fs.fault.require_ack for fs in fired)
     halts = [s["ticks_to_halt"] for s in res.safety_stops if s["ticks_to_halt"] is not None]
     holes = res.summary["holes"]
     completed = res.status in ("success", "failure") and all(h["result"] != "pending" for h in holes)
-    phases = sorted({fs.fault.at.phase or "time" for fs in fired})
+    phases: list[str] = sorted({fs.fault.at.phase or "time" for fs in fired})
     return SafetyRun(seed, res.status, len(fired), len(res.safety_stops), max(halts) if halts else None,
                      w.stats.motion_commands_during_stop, w.stats.screws_started_during_stop, w.stats.double_screws,
                      need_op and not acked_all, completed, sum(h["result"] == "ok" for h in holes), phases,
@@ -143,7 +144,7 @@ def safety_campaign(seeds: range | list[int], tree: str = TREE, log=None) -> dic
 
 # -- device fault matrix ----------------------------------------------------------------------
 #: the phases each device takes part in (a fault is injected at the start of each)
-DEVICE_PHASES = {
+DEVICE_PHASES: dict[str, tuple[Phase, ...]] = {
     "base": ("navigating", "docking"),
     "arm": ("arm_moving", "capturing", "tightening"),
     "screwdriver": ("tightening",),
@@ -155,8 +156,8 @@ DEVICE_PHASES = {
 @dataclass
 class FaultCase:
     device: str
-    kind: str  # device_drop (disconnect), device_slow (slow reply)
-    phase: str
+    kind: FaultKind  # device_drop (disconnect), device_slow (slow reply)
+    phase: Phase
     clear_after_s: float | None
     status: str = ""
     message: str = ""
@@ -195,7 +196,7 @@ def run_fault_case(case: FaultCase, tree: str = TREE, seed: int = 0) -> FaultCas
     with tempfile.TemporaryDirectory() as tmp:
         jpath = Path(tmp) / "j.sqlite"
         res = run_tree(tree, seed=seed, scenario=Scenario(name="fault", faults=[f]), journal=jpath, max_time_s=200)
-        w = res.world
+        w = res.twin
         case.fired = any(fs.start is not None for fs in w.faults)
         case.status, case.message = res.status, res.run.message
         db = sqlite3.connect(str(jpath))

@@ -38,8 +38,7 @@ def _one_run(tree: str, traced: bool, rrd: Path, seed: int, max_ticks: int) -> d
     if traced:
         from screwdrive.executive.trace.tracer import Tracer, TraceSink
 
-        tracer = Tracer(session.tree, session.clock, session.ctx, TraceSink(rrd=rrd))
-        runner.post_tick.append(tracer)
+        tracer = Tracer(session.tree, session.clock, session.ctx, TraceSink(rrd=rrd))  # subscribes itself
     times: list[float] = []
     t0 = [0.0]
 
@@ -52,7 +51,7 @@ def _one_run(tree: str, traced: bool, rrd: Path, seed: int, max_ticks: int) -> d
             runner.stop.request("SIGINT")  # a bound on runaway trees; the outcome says so
 
     session.tree.add_pre_tick_handler(pre)
-    runner.post_tick.append(post)  # after the tracer: a tick's time includes tracing
+    runner.post_tick.append(post)  # post-tick handlers run after the observer: a tick's time includes tracing
     session.tree.setup(timeout=15.0)
     try:
         result = runner.run()

@@ -19,28 +19,38 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from screwdrive.spec.errors import UserError
+
+if TYPE_CHECKING:
+    from screwdrive.devices.cell import Cell, CellFile
+    from screwdrive.devices.sim.world import SimWorld
+
 ANGLE_HEADER = ["camera", "alpha_ws_deg", "alpha_cam_deg"]
 TCP_HEADER = ["pc_x_mm", "pc_y_mm", "pc_z_mm", "ptcp_x_mm", "ptcp_y_mm", "ptcp_z_mm"]
 
 
-class CalibrationInputError(ValueError):
+class CalibrationInputError(UserError, ValueError):
     pass
 
 
-def _twin(cell: str | None, seed: int = 0):
+def _twin(cell: str | None, seed: int = 0) -> tuple[Path, CellFile, Cell, SimWorld]:
+    """(cell path, cell file, cell, its simulated world): the twin a calibration is simulated on."""
     from screwdrive.devices.cell import default_cell_path, load_cell, read_cell_file
     from screwdrive.devices.clock import VirtualClock
+    from screwdrive.devices.sim.probe import twin_world
 
     path = Path(cell) if cell else default_cell_path()
     c = load_cell(path, VirtualClock(), seed=seed)
-    if c.world is None:
+    world = twin_world(c)
+    if world is None:
         raise CalibrationInputError(f"{path}: not a twin cell (no sim devices): nothing to simulate")
-    return path, read_cell_file(path), c
+    return path, read_cell_file(path), c, world
 
 
 def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, method: str = "default") -> int:
@@ -48,8 +58,8 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
     from screwdrive.devices.sim.calibration_procedure import angle_observations
     from screwdrive.perception.station import StationSettings, estimate_station_pose
 
-    _, cf, c = _twin(cell)
-    obs = angle_observations(c.world, {k: s.measures for k, s in cf.calibration.stations.items()}, n, seed=seed)
+    _, cf, c, world = _twin(cell)
+    obs = angle_observations(world, {k: s.measures for k, s in cf.calibration.stations.items()}, n, seed=seed)
     rows = 0
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -67,8 +77,8 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
 def simulate_tcp(cell: str | None, out: Path, n: int = 12, seed: int = 0) -> int:
     from screwdrive.devices.sim.calibration_procedure import tcp_observations
 
-    _, _, c = _twin(cell)
-    rows = tcp_observations(c.world, n, seed=seed)
+    _, _, _, world = _twin(cell)
+    rows = tcp_observations(world, n, seed=seed)
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(TCP_HEADER)
@@ -155,8 +165,8 @@ def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict 
                 data[key] = str((sp.resolve().parent / data[key]).resolve())
     sim = any(d.get("type") == "sim" for d in data.get("devices", {}).values())
     if tcp is not None and sim and not data.get("geometry", {}).get("twin_truth"):
-        _, _, c = _twin(str(sp))
-        data["geometry"]["twin_truth"] = {"T_F_C": pose_spec(c.world.T_F_C), "T_F_TCP": pose_spec(c.world.T_F_TCP)}
+        world = _twin(str(sp))[3]
+        data["geometry"]["twin_truth"] = {"T_F_C": pose_spec(world.T_F_C), "T_F_TCP": pose_spec(world.T_F_TCP)}
     cal = data["calibration"]
     if angle:
         for cam, r in angle.items():

@@ -30,9 +30,12 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from screwdrive.devices.clock import Clock
 
 
 def marker_points_mm(part) -> np.ndarray:
@@ -106,7 +109,7 @@ class CycleSpec:
 class _Timeline:
     """Post-tick handler: virtual times at which the station branch and the drive branch finish."""
 
-    def __init__(self, clock):
+    def __init__(self, clock: Clock) -> None:
         self.clock = clock
         self.first: dict[str, float] = {}
         self.done: dict[str, float] = {}
@@ -127,6 +130,7 @@ class _Timeline:
 def measure_cycle(spec: CycleSpec) -> dict:
     """Run one cycle and reduce it to a plain dict (picklable, JSON-able)."""
     import py_trees
+
     from screwdrive.behaviours import keys
     from screwdrive.devices.sim.scenario import Scenario
     from screwdrive.executive.testing.harness import run_tree
@@ -151,7 +155,8 @@ def measure_cycle(spec: CycleSpec) -> dict:
     res = run_tree(spec.tree, cell=spec.cell, seed=spec.seed, overrides={"method": spec.method},
                    scenario=scenario, max_time_s=spec.max_time_s, session_hook=hook)
     wall = time.perf_counter() - wall0
-    world, part = res.world, res.world.part
+    world = res.twin
+    part = world.part
     out: dict[str, Any] = {"seed": spec.seed, "method": spec.method, "status": res.status,
                            "time_s": float(res.time_s), "wall_s": wall,
                            "holes_ok": sum(h["result"] == "ok" for h in res.summary["holes"]),
@@ -342,7 +347,7 @@ def load_part_for(tree: str, cell: str | None = None):
 
     s = open_session(tree, cell=cell, seed=0, journal=":memory:")
     try:
-        return s.world.part if s.world is not None else s.ctx.part
+        return s.part
     finally:
         s.close("interrupted", "part lookup")
 
@@ -420,7 +425,7 @@ def attribute(tree: str, cycles: int, seed: int = 0, jobs: int = 1, cell: str | 
     seeds = list(range(seed, seed + cycles))
     runs = {"all off": all_off}
     for name in srcs:
-        others = {}
+        others: dict = {}
         for o, ov in srcs.items():
             if o != name:
                 others = _merge(others, ov)

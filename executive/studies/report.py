@@ -5,9 +5,17 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
-PAPER = {  # the paper's real-hardware figures (Tables 1-3, Sec. 6.4), Assembly Object 1
+
+class _PaperFigures(TypedDict):
+    iou: dict[str, tuple[float, float]]  # camera -> (mean, SD)
+    tilt_error_deg: dict[str, tuple[float, float]]  # axis -> (mean, SD)
+    accuracy_mm: dict[str, float]  # hole id -> ΔL
+    repeatability_mm: dict[str, float]  # hole id -> r
+
+
+PAPER: _PaperFigures = {  # the paper's real-hardware figures (Tables 1-3, Sec. 6.4), Assembly Object 1
     "iou": {"c1": (0.973, 0.004), "c2": (0.944, 0.008)},
     "tilt_error_deg": {"x": (0.07, 0.06), "y": (0.13, 0.07)},
     "accuracy_mm": {"1": 0.47, "2": 0.39, "3": 0.36, "4": 0.50, "5": 0.21, "6": 0.34, "7": 0.24, "8": 0.41},

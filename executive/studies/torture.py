@@ -94,7 +94,7 @@ def child(argv: list[str]) -> int:
             time.sleep(_s)
             _orig(self, t)
 
-        VirtualClock.sleep_until = paced
+        VirtualClock.sleep_until = paced  # type: ignore[method-assign]  # pacing this child process only
     if a.kill_at_sim_time is not None:
         from screwdrive.devices.clock import VirtualClock
 
@@ -105,7 +105,7 @@ def child(argv: list[str]) -> int:
                 os.kill(os.getpid(), signal.SIGKILL)
             _orig(self, t)
 
-        VirtualClock.sleep_until = dying
+        VirtualClock.sleep_until = dying  # type: ignore[method-assign]  # dies at a virtual time: this child only
     if a.crash_after:
         point, _, n = a.crash_after.partition(":")
         if point not in JOURNAL_POINTS:
@@ -290,15 +290,15 @@ def torture(tree: str = "assembly_object_1", *, seed: int = 0, kills: int = 12, 
     # to the end
     while not rep.violations and rep.final_rc is None:
         rep.runs += 1
-        proc = subprocess.run(base + ["--", *run_args], capture_output=True, env=env, timeout=timeout_s)
-        rep.final_rc = proc.returncode
-        if proc.returncode in (0, 1):
+        done = subprocess.run(base + ["--", *run_args], capture_output=True, env=env, timeout=timeout_s)
+        rep.final_rc = done.returncode
+        if done.returncode in (0, 1):
             try:
-                rep.final = json.loads(proc.stdout.decode().strip().splitlines()[-1])
+                rep.final = json.loads(done.stdout.decode().strip().splitlines()[-1])
             except (ValueError, IndexError):
                 rep.violations.append("the last run printed no JSON")
             break
-        rep.violations.append(f"last run exited {proc.returncode}: {proc.stderr.decode(errors='replace')[-400:]}")
+        rep.violations.append(f"last run exited {done.returncode}: {done.stderr.decode(errors='replace')[-400:]}")
     if not rep.violations:
         bad, facts = check(journal, state)
         rep.violations += bad

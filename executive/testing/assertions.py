@@ -93,8 +93,8 @@ def why_motion_during_stop(result: CycleResult, max_ticks_to_halt: int = 1) -> s
     problems = []
     if moves or screws:
         when = ""
-        if result.world is not None:
-            ts = [f"{e.t:.2f} s ({e.device} {e.message})" for e in result.world.events
+        if result.probe is not None:
+            ts = [f"{e.t:.2f} s ({e.device} {e.message})" for e in result.probe.events()
                   if e.kind in ("motion_during_stop", "screw_during_stop")][:3]
             when = f" (first: {', '.join(ts)})" if ts else ""
         problems.append(f"{moves} motion command(s) and {screws} tightening(s) started during a safety stop{when}")
@@ -127,7 +127,8 @@ def why_not_resumed(result: CycleResult, stops: int | None = None) -> str | None
 def why_double_screw(result: CycleResult) -> str | None:
     n = result.summary.get("double_screws", 0)
     if n:
-        holes = [e.data.get("hole") for e in result.world.events if e.kind == "double_screw"] if result.world else []
+        holes = ([e.data.get("hole") for e in result.probe.events() if e.kind == "double_screw"]
+                 if result.probe is not None else [])
         return f"{n} double screw(s)" + (f" into hole(s) {', '.join(map(str, holes))}" if holes else "")
     return None
 
@@ -135,18 +136,18 @@ def why_double_screw(result: CycleResult) -> str | None:
 def why_truth(result: CycleResult) -> str | None:
     """The twin's truth agrees with the report: the holes reported OK are the ones that got a screw,
     each within its allowance."""
-    w = result.world
-    if w is None:
+    probe = result.probe
+    if probe is None:
         return None
     ok = {h for h, v in result.holes.items() if v["result"] == "ok"}
-    pre = set(w.scenario.screwed_holes) if w.scenario is not None else set()
-    screwed = set(w.screwed) - pre
+    pre = set(probe.prescrewed_holes())
+    screwed = set(probe.screwed_holes()) - pre
     if result.summary.get("resumed"):
         screwed = screwed | (ok - screwed)  # a resumed cycle's earlier screws were in another world
     if ok != screwed:
         return (f"the report and the twin disagree: reported OK {sorted(ok)}, really screwed {sorted(screwed)}"
                 + (f" (pre-screwed {sorted(pre)})" if pre else ""))
-    allowance = {h.id: h.max_misalignment_mm for h in w.part.holes}
+    allowance = {h: a for h in result.holes if (a := probe.allowance_mm(h)) is not None}
     off = [f"hole {h}: {v['misalignment_mm']:.3f} mm > {allowance[h]:.3f} mm" for h, v in result.holes.items()
            if v["result"] == "ok" and v["misalignment_mm"] is not None and h in allowance
            and v["misalignment_mm"] > allowance[h]]

@@ -6,7 +6,8 @@
 
 ``run_tree`` ticks the tree on virtual time (a simulated cycle takes about a second of wall
 time) and returns a ``CycleResult`` with the status, per-hole results, safety events, the twin's
-world (its truth and counters) and the journal path.
+truth probe (``result.probe``: screwed holes, counters, events; ``result.twin`` the whole simulated
+world for twin-only studies) and the journal path.
 
 ``Screwdrive`` is the same with a home for its files (journals, recordings): the object the
 pytest fixture ``screwdrive`` hands a test (see ``screwdrive.executive.testing.plugin``). Check results with
@@ -20,7 +21,12 @@ from pathlib import Path
 from typing import Any
 
 import py_trees
+
+from screwdrive.devices.probe import TruthProbe
+from screwdrive.devices.sim.probe import require_twin_world
 from screwdrive.devices.sim.scenario import Scenario, load_scenario
+from screwdrive.devices.sim.world import SimWorld
+from screwdrive.executive.run.observer import TickChanges
 from screwdrive.executive.run.report import summary
 from screwdrive.executive.run.runner import Runner, RunResult, node_path
 from screwdrive.executive.run.session import Session, open_session, resolve_tree_path
@@ -33,7 +39,7 @@ class CycleResult:
     status: str  # success, failure, time_limit, interrupted
     summary: dict
     run: RunResult
-    world: Any  # screwdrive.devices.sim.world.SimWorld on the twin, else None
+    probe: TruthProbe | None  # the twin's truth; None on a real cell
     journal_path: str
     reached: set[str] = field(default_factory=set)  # paths of every node that ever ticked
     recording: Path | None = None
@@ -57,9 +63,15 @@ class CycleResult:
         return self.summary["safety_stops"]
 
     @property
-    def truth(self) -> Any:
-        """The twin's world (placement, docking error, screwed holes, attempts, stats); None on a real cell."""
-        return self.world
+    def truth(self) -> TruthProbe | None:
+        """Alias of ``probe``: the twin's truth (screwed holes, counters, events); None on a real cell."""
+        return self.probe
+
+    @property
+    def twin(self) -> SimWorld:
+        """The whole simulated world (placement, docking error, faults, attempts), for twin-only
+        studies and tests; a ValueError on a real cell."""
+        return require_twin_world(self.probe, "CycleResult.twin")
 
     @property
     def journal(self) -> str:
@@ -84,15 +96,20 @@ class CycleResult:
 
 
 class _Reached:
-    """Post-tick handler recording every node that ticked (for 'node reached / never reached')."""
+    """Observer subscriber recording every node that ticked (for 'node reached / never reached').
+
+    A node that ticked left INVALID at least once, so the status changes say it all. Paths are
+    plain names from the root (``node_path``), as the assertions match them: repeated sibling
+    names count as one node.
+    """
 
     def __init__(self) -> None:
         self.paths: set[str] = set()
 
-    def __call__(self, tree: py_trees.trees.BehaviourTree) -> None:
-        for node in tree.root.iterate():
-            if node.status != py_trees.common.Status.INVALID:
-                self.paths.add(node_path(node))
+    def __call__(self, tick: TickChanges) -> None:
+        for change in tick.changes:
+            if change.new != py_trees.common.Status.INVALID:
+                self.paths.add(node_path(change.node))
 
 
 def run_tree(tree: str | Path, *, cell: str | None = None, seed: int = 0, scenario: Any = None,
@@ -107,13 +124,13 @@ def run_tree(tree: str | Path, *, cell: str | None = None, seed: int = 0, scenar
                                     out_dir=out_dir)
     runner = Runner(session.tree, session.clock, rate_hz=session.rate_hz, max_time_s=max_time_s)
     reached = _Reached()
-    runner.post_tick.append(reached)
+    runner.subscribe(reached)
     tracer = None
     if record is not None:
         from screwdrive.executive.trace.tracer import Tracer, TraceSink
 
+        # subscribes itself to the tree's observer (the runner's): every tick is recorded
         tracer = Tracer(session.tree, session.clock, session.ctx, TraceSink(rrd=Path(record)))
-        runner.post_tick.append(tracer)
     if session_hook is not None:
         session_hook(session, runner)
     try:
@@ -123,7 +140,7 @@ def run_tree(tree: str | Path, *, cell: str | None = None, seed: int = 0, scenar
             tracer.close()
     report = summary(session, result)
     session.close(result.outcome, result.message)
-    return CycleResult(result.outcome, report, result, session.world, session.journal.path, reached.paths,
+    return CycleResult(result.outcome, report, result, session.probe, session.journal.path, reached.paths,
                        Path(record) if record is not None else None, session.scenario)
 
 

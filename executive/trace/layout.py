@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import py_trees
 
+from screwdrive.executive.run.observer import node_parts
+
 X_STEP, Y_STEP = 150.0, 110.0
 
 
@@ -34,39 +36,32 @@ def _kind(node: py_trees.behaviour.Behaviour) -> str:
     return "leaf"
 
 
-def structure_key(root: py_trees.behaviour.Behaviour) -> tuple[int, ...]:
-    """Changes when a node is added, removed or moved (cheap enough to check every tick)."""
-    return tuple(id(n) for n in root.iterate())
-
-
 def layout(root: py_trees.behaviour.Behaviour) -> list[NodeInfo]:
-    """Every node of the tree (depth-first, parents first) with its id and position."""
-    out: list[NodeInfo] = []
+    """Every node of the tree (depth-first, parents first) with its id and position.
+
+    Ids are the status observer's (``node_parts``), so a status change's ``path`` names a node here.
+    """
+    paths = node_parts(root)
+    out: list[NodeInfo | None] = []
     next_col = [0.0]
 
-    def visit(node, parent: NodeInfo | None, parts: tuple[str, ...], depth: int) -> NodeInfo:
-        node_id = "/".join(parts)
+    def visit(node: py_trees.behaviour.Behaviour, depth: int) -> NodeInfo:
+        parts = paths[id(node)]
         index = len(out)
         out.append(None)  # placeholder: parents first in the list, position known after children
-        children = list(node.children)
-        seen: dict[str, int] = {}
-        kids = []
-        for child in children:
-            n = seen.get(child.name, 0) + 1
-            seen[child.name] = n
-            name = child.name if n == 1 else f"{child.name}#{n}"
-            kids.append(visit(child, None, parts + (name,), depth + 1))
+        kids = [visit(child, depth + 1) for child in node.children]
         if kids:
             x = (kids[0].x + kids[-1].x) / 2.0
         else:
             x = next_col[0] * X_STEP
             next_col[0] += 1
-        info = NodeInfo(node, node_id, parts, "/".join(parts[:-1]) or None, _kind(node), depth, x, depth * Y_STEP)
+        info = NodeInfo(node, "/".join(parts), parts, "/".join(parts[:-1]) or None, _kind(node), depth, x,
+                        depth * Y_STEP)
         out[index] = info
         return info
 
-    visit(root, None, (root.name,), 0)
-    return out
+    visit(root, 0)
+    return [n for n in out if n is not None]
 
 
 def draw_layout(nodes: list[NodeInfo], colours: dict[str, tuple[int, int, int]] | None = None):

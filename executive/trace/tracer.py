@@ -1,8 +1,9 @@
 """Streams every tick to rerun: the live tree, what the robot saw, where everything is.
 
-The only module (with its ``trace_*`` helpers) that imports rerun. A ``Tracer`` is a post-tick
-handler of ``screwdrive.executive.run.runner.Runner``; it never raises into the tick (each kind of failure is
-caught and warned about once). What goes where:
+Only the trace room (this module, ``views`` and ``layout``) imports rerun. A ``Tracer`` subscribes
+itself to its tree's ``StatusObserver`` when it is made, so it logs every tick of that tree
+(whoever ticks it) from the tick's status changes, without walking the tree; it never raises into
+the tick (each kind of failure is caught and warned about once). What goes where:
 
     tree/graph              GraphNodes + GraphEdges: the tree laid out as a tree (on structure change);
                             every tick one GraphNodes row of status colours (ids/positions by latest-at)
@@ -15,7 +16,7 @@ caught and warned about once). What goes where:
     world/...               3D: base, arm base, flange, camera, TCP, part + holes, targets vs attained,
                             world/truth/ the twin's ground truth
     plots/...               tilt angles, height, registration residual, per-hole torque/angle/misalignment
-    holes/results/<id>      AnyValues: each hole's final result (id, result, attempts, torque, angle, ...)
+    holes/results/<id>      AnyValues: each hole's final result (id, result, attempts, torque_nm, angle_deg, ...)
     holes/traces/<id>       LineStrips2D: the tightening trace, angle (deg) vs torque (N m x 100)
 
 Timelines: ``tick`` (sequence) and ``time`` (the run's clock, virtual or wall, as a duration).
@@ -41,10 +42,21 @@ import py_trees
 import rerun as rr
 import rerun.blueprint as rrb
 from py_trees.common import Status
+
 from screwdrive.behaviours import keys
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.results import HoleResult, StationPose
+from screwdrive.behaviours.screwing import FINISHED
+from screwdrive.devices.clock import Clock
+from screwdrive.devices.interfaces import Frame
 from screwdrive.executive.cli.trace_options import DEFAULT_BIND, DEFAULT_GRPC_PORT, add_trace_arguments
+from screwdrive.executive.run.observer import StatusObserver, TickChanges
+from screwdrive.executive.run.session import Session
 from screwdrive.executive.trace import views as tv
-from screwdrive.executive.trace.layout import NodeInfo, layout, structure_key
+from screwdrive.executive.trace.layout import NodeInfo, layout
+from screwdrive.perception.holes import HoleDetections
+from screwdrive.perception.registration import Registration
+from screwdrive.perception.station import StationEstimate
 
 __all__ = ["Tracer", "TraceSink", "add_trace_arguments", "blueprint", "tracer_from_args"]
 
@@ -81,9 +93,11 @@ class WebEndpoints:
 
 
 class Tracer:
-    """Post-tick handler: ``runner.post_tick.append(tracer)``; ``tracer.close()`` at the end."""
+    """Traces ``tree``: ``Tracer(tree, clock, ctx, sink)`` subscribes to the tree's observer, then
+    every tick is logged; ``tracer.close()`` at the end. ``ctx``: the run's context (its cell and
+    part draw the 3D world), or None."""
 
-    def __init__(self, tree: py_trees.trees.BehaviourTree, clock: Any, ctx: Any = None,
+    def __init__(self, tree: py_trees.trees.BehaviourTree, clock: Clock, ctx: Context | None = None,
                  sink: TraceSink | None = None, *, stream=None):
         self.tree, self.clock, self.ctx = tree, clock, ctx
         self.sink = sink or TraceSink()
@@ -91,8 +105,9 @@ class Tracer:
         self.ticks = 0
         self.web: WebEndpoints | None = None
         self._warned: set[str] = set()
-        self._struct: tuple | None = None
         self._nodes: list[NodeInfo] = []
+        self._index: dict[str, int] = {}
+        self._colours = np.zeros(0, dtype=np.uint32)
         self._status: dict[str, tuple[Status, str]] = {}
         self._bb: dict[str, Any] = {}
         self._hole_seen: dict[str, Any] = {}
@@ -101,6 +116,8 @@ class Tracer:
         self._open_sinks()
         self.images = tv.Images(self.rec)
         self.world = tv.World(self.rec, ctx, self._warn)
+        self.observer = StatusObserver.attach(tree)
+        self.observer.subscribe(self)
 
     # -- sinks ------------------------------------------------------------------------------
     def _open_sinks(self) -> None:
@@ -173,8 +190,9 @@ class Tracer:
         self._say(f"web viewer: {viewer}  (gRPC stream {grpc_url})")
         return WebEndpoints(viewer, grpc_url, helper)
 
-    # -- the post-tick handler ---------------------------------------------------------------
-    def __call__(self, tree: py_trees.trees.BehaviourTree) -> None:
+    # -- the observer's subscriber ----------------------------------------------------------
+    def __call__(self, tick: TickChanges) -> None:
+        """Log one tick. Called by the tree's observer with the tick's changes."""
         if self._closed or not self.rec.is_enabled():
             return
         self.ticks += 1
@@ -184,40 +202,42 @@ class Tracer:
         except Exception as exc:  # noqa: BLE001
             self._warn("timeline", exc)
             return
-        for name, step in (("tree", self._log_tree), ("blackboard", self._log_blackboard),
+        for name, step in (("tree", lambda: self._log_tree(tick)), ("blackboard", self._log_blackboard),
                            ("world", self.world.tick)):
             try:
-                step() if name != "tree" else step(tree)
+                step()
             except Exception as exc:  # noqa: BLE001 - tracing must never break a run
                 self._warn(name, exc)
 
-    def _log_tree(self, tree: py_trees.trees.BehaviourTree) -> None:
-        root = tree.root
-        key = structure_key(root)
-        if key != self._struct:
-            self._struct = key
-            self._nodes = layout(root)
+    def _log_tree(self, tick: TickChanges) -> None:
+        if tick.structure_changed or not self._nodes:
+            self._nodes = layout(tick.root)
+            self._index = {n.id: i for i, n in enumerate(self._nodes)}
+            self._colours = np.array([STATUS_COLOURS[n.node.status] for n in self._nodes], dtype=np.uint32)
             self._log_structure()
-        nodes = self._nodes
-        colours = np.fromiter((STATUS_COLOURS[n.node.status] for n in nodes), dtype=np.uint32, count=len(nodes))
-        self.rec.log("tree/graph", rr.GraphNodes.from_fields(colors=colours))  # ids/positions: latest-at
-        for n in nodes:
-            st, fb = n.node.status, n.node.feedback_message
-            old = self._status.get(n.id)
-            if old is not None and old[0] == st and (old[1] == fb or _quiet(old[1]) == _quiet(fb)):
-                continue  # nothing new (a countdown in the feedback is not news)
-            self._status[n.id] = (st, fb)
-            if old is None or old[0] != st:
-                self.rec.log(["tree", "status", *n.parts], rr.StateChange(state=st.value))
-            if st == Status.INVALID and (old is None or not fb):
-                continue
-            level = rr.TextLogLevel.INFO
-            if st == Status.FAILURE and not _absorbed(n.node):
-                level = rr.TextLogLevel.ERROR if n.kind == "leaf" else rr.TextLogLevel.WARN
-            elif old is not None and old[0] == st:
-                level = rr.TextLogLevel.DEBUG  # feedback changed only
-            msg = f"{st.value:<8} {n.id}" + (f" — {fb}" if fb else "")
-            self.rec.log("tree/log", rr.TextLog(msg, level=level))
+        for change in tick.changes:
+            self._colours[self._index[change.path]] = STATUS_COLOURS[change.new]
+        self.rec.log("tree/graph", rr.GraphNodes.from_fields(colors=self._colours))  # ids/positions: latest-at
+        for change in tick.changes:
+            self._log_change(self._nodes[self._index[change.path]], change.new, change.feedback)
+
+    def _log_change(self, n: NodeInfo, st: Status, fb: str) -> None:
+        """A node's lane and log line, unless all that changed is a number in its feedback."""
+        old = self._status.get(n.id)  # what was last logged for this node
+        if old is not None and old[0] == st and (old[1] == fb or _quiet(old[1]) == _quiet(fb)):
+            return  # nothing new (a countdown in the feedback is not news)
+        self._status[n.id] = (st, fb)
+        if old is None or old[0] != st:
+            self.rec.log(["tree", "status", *n.parts], rr.StateChange(state=st.value))
+        if st == Status.INVALID and (old is None or not fb):
+            return
+        level = rr.TextLogLevel.INFO
+        if st == Status.FAILURE and not _absorbed(n.node):
+            level = rr.TextLogLevel.ERROR if n.kind == "leaf" else rr.TextLogLevel.WARN
+        elif old is not None and old[0] == st:
+            level = rr.TextLogLevel.DEBUG  # feedback changed only
+        msg = f"{st.value:<8} {n.id}" + (f" — {fb}" if fb else "")
+        self.rec.log("tree/log", rr.TextLog(msg, level=level))
 
     def _log_structure(self) -> None:
         nodes = self._nodes
@@ -225,8 +245,7 @@ class Tracer:
         labels = [n.parts[-1] for n in nodes]
         self.rec.log("tree/graph", rr.GraphNodes(
             self._ids, positions=[(n.x, n.y) for n in nodes], labels=labels, show_labels=True,
-            radii=[14.0 if n.kind != "leaf" else 11.0 for n in nodes],
-            colors=np.array([STATUS_COLOURS[n.node.status] for n in nodes], dtype=np.uint32)))
+            radii=[14.0 if n.kind != "leaf" else 11.0 for n in nodes], colors=self._colours))
         self.rec.log("tree/graph", rr.GraphEdges([(n.parent, n.id) for n in nodes if n.parent],
                                                  graph_type=rr.GraphType.Directed))
         self.rec.log("tree/structure", rr.AnyValues(node_ids=self._ids, kinds=[n.kind for n in nodes],
@@ -252,39 +271,59 @@ class Tracer:
                 self._warn(f"blackboard {key}", exc)
 
     def _log_key(self, key: str, value: Any) -> None:
-        path = ["blackboard", *[p for p in key.strip("/").split("/") if p]]
-        if key == keys.STATION_FRAMES and isinstance(value, dict):
-            for name, frame in value.items():
-                self.images.frame(str(name), frame)
+        """A view for each cycle key (the value is the type ``keys`` declares), else the generic one."""
+        path: list[object] = ["blackboard", *[p for p in key.strip("/").split("/") if p]]
+        if key == keys.STATION_FRAMES:
+            self._station_frames(value)
         elif key == keys.ARM_FRAME:
-            self.images.frame("arm", value)
-        elif key == keys.STATION_ESTIMATES and isinstance(value, dict):
-            for name, est in value.items():
-                self.images.station_estimate(str(name), est)
-                tv.log_scalar(self.rec, f"plots/station/tilt_deg/{name}",
-                              tv.first_attr(est, ("tilt_deg", "angle_deg", "tilt")))
+            self._frame("arm", value)
+        elif key == keys.STATION_ESTIMATES:
+            self._station_estimates(value)
+        elif key == keys.STATION_POSE:
+            self._station_pose(value, path)
         elif key == keys.HOLE_DETECTIONS:
-            self.images.detections(value)
-            self.rec.log(path, rr.AnyValues(count=len(getattr(value, "holes", []) or [])))
+            self._detections(value, path)
         elif key == keys.HOLE_REGISTRATION:
             self._registration(value, path)
-        elif key == keys.HOLE_TARGETS and isinstance(value, dict):
-            self.world.targets(value)
-            self.rec.log(path, rr.AnyValues(holes=[str(k) for k in value]))
-        elif key == keys.HOLE_RESULTS and isinstance(value, dict):
+        elif key == keys.HOLE_TARGETS:
+            self._targets(value, path)
+        elif key == keys.HOLE_RESULTS:
             self._hole_results(value)
         else:
             self._generic(key, path, value)
-        if key == keys.STATION_POSE:
-            tv.station_pose_scalars(self.rec, value)
 
-    def _generic(self, key: str, path: list[str], value: Any) -> None:
+    def _station_frames(self, frames: dict[str, Frame]) -> None:
+        for name, frame in frames.items():
+            self._frame(name, frame)
+
+    def _frame(self, name: str, frame: Frame) -> None:
+        self.images.frame(name, frame)
+
+    def _station_estimates(self, estimates: dict[str, StationEstimate]) -> None:
+        for name, est in estimates.items():
+            if self.images.station_estimate(name, est):
+                tv.log_scalar(self.rec, f"plots/station/tilt_deg/{name}", est.tilt_deg)
+
+    def _station_pose(self, pose: StationPose, path: list[object]) -> None:
+        self.rec.log(path, rr.AnyValues(roll_deg=pose.roll_deg, pitch_deg=pose.pitch_deg,
+                                        height_mm=pose.height_mm, label=pose.label))
+        tv.station_pose_scalars(self.rec, pose)
+
+    def _detections(self, detections: HoleDetections, path: list[object]) -> None:
+        self.images.detections(detections)
+        self.rec.log(path, rr.AnyValues(count=len(detections.holes), method=detections.method))
+
+    def _targets(self, targets: dict[str, np.ndarray], path: list[object]) -> None:
+        self.world.targets(targets)
+        self.rec.log(path, rr.AnyValues(holes=[str(k) for k in targets]))
+
+    def _generic(self, key: str, path: list[object], value: Any) -> None:
         if value is None:
             self.rec.log(path, rr.TextDocument("None"))
         elif isinstance(value, bool):
             self.rec.log(path, rr.Scalars(float(value)))
         elif isinstance(value, (int, float, np.integer, np.floating)):
-            tv.log_scalar(self.rec, "/".join(path), value)
+            tv.log_scalar(self.rec, "/".join(map(str, path)), float(value))
         elif isinstance(value, str):
             self.rec.log(path, rr.TextDocument(value))
         elif (T := tv.as_pose(value)) is not None:
@@ -303,54 +342,50 @@ class Tracer:
             fields = fields or {"repr": repr(value)[:500]}
             self.rec.log(path, rr.AnyValues(**fields))
 
-    def _registration(self, reg: Any, path: list[str]) -> None:
-        storage = py_trees.blackboard.Blackboard.storage
-        residuals = self.images.registration(reg, storage.get(keys.HOLE_DETECTIONS))
-        rms = getattr(reg, "rms_px", None)
-        tv.log_scalar(self.rec, "plots/registration/rms_px", rms)
+    def _registration(self, reg: Registration, path: list[object]) -> None:
+        detections: HoleDetections | None = py_trees.blackboard.Blackboard.storage.get(keys.HOLE_DETECTIONS)
+        residuals = self.images.registration(reg, detections)
+        tv.log_scalar(self.rec, "plots/registration/rms_px", reg.rms_px)
         for hid, r in residuals.items():
             tv.log_scalar(self.rec, f"plots/registration/residual_px/{hid}", r)
-        fields = tv.scalar_fields(reg)
-        self.rec.log(path, rr.AnyValues(**fields) if fields else rr.TextDocument(repr(reg)[:500]))
-        plane = getattr(reg, "plane_pose", None)
-        T_C_P = tv.as_pose(getattr(plane, "T_C_P", None))
-        T_B_F = tv.as_pose(storage.get(keys.ARM_VIEW_POSE))
+        self.rec.log(path, rr.AnyValues(**tv.registration_fields(reg)))
+        T_B_F = tv.as_pose(py_trees.blackboard.Blackboard.storage.get(keys.ARM_VIEW_POSE))
         T_F_C = self.world.calib.get("T_F_C")
-        if T_C_P is not None and T_B_F is not None and T_F_C is not None:
-            self.world.part_estimate(T_B_F @ T_F_C @ T_C_P)
+        if reg.plane_pose is not None and T_B_F is not None and T_F_C is not None:
+            self.world.part_estimate(T_B_F @ T_F_C @ reg.plane_pose.T_C_P)
 
-    def _hole_results(self, results: dict) -> None:
+    def _hole_results(self, results: dict[str, HoleResult]) -> None:
         for hid, res in results.items():
-            fp = tv._obj_print(res)
+            fp = tv.obj_print(res)  # the dict is rewritten whenever any hole changes: log only the ones that did
             if self._hole_seen.get(hid) == fp:
                 continue
             self._hole_seen[hid] = fp
-            hid = str(tv.first_attr(res, ("id", "hole_id"), hid))
-            fields = tv.scalar_fields(res)
-            fields.setdefault("id", hid)
-            self.rec.log(["holes", "results", hid], rr.AnyValues(**fields))
-            for names, plot in ((("torque_nm", "torque"), "torque"), (("angle_deg", "angle"), "angle"),
-                                (("misalignment_mm",), "misalignment_mm"), (("attempts",), "attempts")):
-                tv.log_scalar(self.rec, f"plots/holes/{plot}/{hid}", tv.first_attr(res, names))
-            xy = tv.trace_xy(tv.first_attr(res, ("trace",)))
-            if xy is not None:
-                a, t = xy
-                self.rec.log(["holes", "traces", hid], rr.LineStrips2D([np.column_stack([a, t * 100.0])],
-                                                                       labels=[hid]))
-            attained = tv.as_pose(tv.first_attr(res, ("attained", "T_B_TCP", "attained_pose")))
-            attained = attained if attained is not None else self.world.tcp_in_base()
+            self._hole_result(res)
+
+    def _hole_result(self, res: HoleResult) -> None:
+        hid = res.id
+        fields = tv.hole_result_fields(res)
+        self.rec.log(["holes", "results", hid], rr.AnyValues(**fields))
+        for plot, value in (("torque_nm", res.torque_nm), ("angle_deg", res.angle_deg),
+                            ("misalignment_mm", res.misalignment_mm), ("attempts", res.attempts)):
+            tv.log_scalar(self.rec, f"plots/holes/{plot}/{hid}", value)
+        xy = tv.trace_xy(res.trace)
+        if xy is not None:
+            a, t = xy
+            self.rec.log(["holes", "traces", hid], rr.LineStrips2D([np.column_stack([a, t * 100.0])], labels=[hid]))
+        ok = res.result == "ok"
+        if res.result in FINISHED:  # where the tip was when the hole's verdict came
+            attained = self.world.tcp_in_base()
             if attained is not None:
                 self.rec.log(["world", "base", "arm", "holes", "attained", hid],
                              rr.Points3D([attained[:3, 3]], labels=[hid], radii=0.0015,
-                                         colors=[60, 220, 60] if _ok(res) else [230, 60, 60]))
-            outcome = str(tv.first_attr(res, ("result", "status"), ""))
-            level = (rr.TextLogLevel.INFO if _ok(res) else
-                     rr.TextLogLevel.WARN if outcome.lower() in ("pending", "running", "retry")
-                     else rr.TextLogLevel.ERROR)
-            extra = ", ".join(f"{k} {fields[k]:.3g}" if isinstance(fields[k], float) else f"{k} {fields[k]}"
-                              for k in ("attempts", "torque", "torque_nm", "angle", "angle_deg", "misalignment_mm")
-                              if k in fields)
-            self.rec.log("tree/log", rr.TextLog(f"hole {hid}: {outcome} ({extra})", level=level))
+                                         colors=[60, 220, 60] if ok else [230, 60, 60]))
+        level = (rr.TextLogLevel.INFO if ok else
+                 rr.TextLogLevel.WARN if res.result == "pending" else rr.TextLogLevel.ERROR)
+        extra = ", ".join(f"{k} {fields[k]:.3g}" if isinstance(fields[k], float) else f"{k} {fields[k]}"
+                          for k in ("attempts", "torque_nm", "angle_deg", "misalignment_mm", "code")
+                          if fields.get(k) not in (None, ""))
+        self.rec.log("tree/log", rr.TextLog(f"hole {hid}: {res.result} ({extra})", level=level))
 
     # -- end -----------------------------------------------------------------------------------
     def close(self) -> None:
@@ -412,25 +447,20 @@ def _same(a: Any, b: Any) -> bool:
         return False
 
 
-def _ok(res: Any) -> bool:
-    v = tv.first_attr(res, ("ok",))
-    if isinstance(v, bool):
-        return v
-    return str(tv.first_attr(res, ("result", "status"), "")).lower() in ("ok", "success", "done", "true")
-
-
 # -- blueprint ----------------------------------------------------------------------------------
 def blueprint() -> rrb.Blueprint:
     """Tree graph and state lanes on the left, cameras and 3D in the middle, log and plots on the right."""
-    still = dict(force_link=rrb.archetypes.ForceLink(enabled=False),
-                 force_many_body=rrb.archetypes.ForceManyBody(enabled=False),
-                 force_position=rrb.archetypes.ForcePosition(enabled=False),
-                 force_collision_radius=rrb.archetypes.ForceCollisionRadius(enabled=False),
-                 force_center=rrb.archetypes.ForceCenter(enabled=False))
+    # Forces off: the tracer lays the tree out itself (layout.py); forces would pull it apart.
+    tree_view = rrb.GraphView(origin="tree/graph", name="Tree",
+                              force_link=rrb.archetypes.ForceLink(enabled=False),
+                              force_many_body=rrb.archetypes.ForceManyBody(enabled=False),
+                              force_position=rrb.archetypes.ForcePosition(enabled=False),
+                              force_collision_radius=rrb.archetypes.ForceCollisionRadius(enabled=False),
+                              force_center=rrb.archetypes.ForceCenter(enabled=False))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.GraphView(origin="tree/graph", name="Tree", **still),
+                tree_view,
                 rrb.StateTimelineView(origin="tree/status", name="Node status"),
                 row_shares=[3, 2]),
             rrb.Vertical(
@@ -484,17 +514,17 @@ def _rerun_cli() -> str | None:
 
 
 # -- command line ------------------------------------------------------------------------------
-def tracer_from_args(args: argparse.Namespace, session: Any, out_dir: Path | None) -> Tracer | None:
-    """The run's tracer, or None with --no-trace. ``out_dir``: the run's output folder."""
-    if getattr(args, "no_trace", False):
+def tracer_from_args(args: argparse.Namespace, session: Session, out_dir: Path | None) -> Tracer | None:
+    """The run's tracer, or None with --no-trace. ``args``: parsed with ``add_trace_arguments``;
+    ``out_dir``: the run's output folder (default: the session's)."""
+    if args.no_trace:
         return None
-    rrd = getattr(args, "rrd", None)
+    rrd = args.rrd
     if rrd is None:
-        out_dir = out_dir or getattr(session, "out_dir", None)
+        out_dir = out_dir or session.out_dir
         if out_dir is None:
             out_dir = Path("runs") / f"{session.variant.variant}-{time.strftime('%Y%m%d-%H%M%S')}"
         rrd = Path(out_dir) / "trace.rrd"
-    sink = TraceSink(rrd=Path(rrd), viewer=getattr(args, "viewer", False), connect=getattr(args, "connect", None),
-                     web_port=getattr(args, "web", None), web_bind=getattr(args, "web_bind", DEFAULT_BIND),
-                     grpc_port=getattr(args, "grpc_port", DEFAULT_GRPC_PORT))
+    sink = TraceSink(rrd=Path(rrd), viewer=args.viewer, connect=args.connect, web_port=args.web,
+                     web_bind=args.web_bind, grpc_port=args.grpc_port)
     return Tracer(session.tree, session.clock, session.ctx, sink)

@@ -1,19 +1,33 @@
-"""What the tracer logs from the blackboard and the cell: images with overlays, the 3D world,
-scalars. Every adapter is duck-typed on attributes (the behaviours' result types evolve) and
-logs only what it finds; the tracer catches anything that still goes wrong.
+"""What the tracer logs from the blackboard and the cell: images with overlays, the 3D world, scalars.
 
-Only tracer modules import rerun (DESIGN.md, layering).
+Each view takes the type its blackboard key declares (``screwdrive.behaviours.keys``) and reads
+its fields directly: a ``StationEstimate``'s mask and score live on its ``detection``, a hole's
+torque is ``torque_nm``. A value of another type is an error the tracer reports (once per key),
+never something silently logged as nothing, so the trace cannot drift from the real types
+unnoticed. Only the generic fallback for keys without a view (``scalar_fields``) enumerates fields.
+
+Only the trace room imports rerun (DESIGN.md, layering).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable, Iterable
-from typing import Any
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import rerun as rr
-from screwdrive.behaviours import keys
+
+from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.results import HoleResult, StationPose
+from screwdrive.devices.cell import Cell
+from screwdrive.devices.interfaces import Frame
+from screwdrive.devices.probe import TruthProbe
+from screwdrive.perception.holes import HoleDetections
+from screwdrive.perception.part import Hole
+from screwdrive.perception.registration import Registration
+from screwdrive.perception.station import StationEstimate
 
 JPEG_QUALITY = 85
 MAX_BLACKBOARD_ARRAY = 16  # arrays larger than this are summarised by shape, not logged
@@ -22,44 +36,15 @@ TRUTH_EVERY = 20  # ticks between reads of the twin's truth
 
 
 # -- small helpers ------------------------------------------------------------------------------
-def first_attr(obj: Any, names: Iterable[str], default: Any = None) -> Any:
-    """The first of ``names`` that ``obj`` has (attribute or mapping key) and is not None."""
-    if obj is None:
-        return default
-    for name in names:
-        value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
-        if callable(value) and not isinstance(value, np.ndarray) and name.endswith("()"):
-            value = value()
-        if value is not None:
-            return value
-    return default
-
-
 def as_pose(value: Any) -> np.ndarray | None:
-    """A 4x4 homogeneous matrix, or None."""
-    if value is None:
+    """``value`` as a 4x4 homogeneous matrix when it is one (an array or a ``PoseSpec``), else None."""
+    if not hasattr(value, "__array__"):
         return None
-    for attr in ("T", "matrix", "T_C_P", "pose"):  # wrappers like PlanePose
-        if not isinstance(value, np.ndarray) and hasattr(value, attr):
-            value = getattr(value, attr)
-            break
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         return None
     return a if a.shape == (4, 4) else None
-
-
-def as_points2d(value: Any) -> np.ndarray | None:
-    if value is None:
-        return None
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-    if a.ndim == 2 and a.shape[1] >= 2 and len(a):
-        return a[:, :2]
-    return None
 
 
 def transform(T: np.ndarray) -> rr.Transform3D:
@@ -73,17 +58,30 @@ def pose_summary(T: np.ndarray) -> dict[str, Any]:
             "rpy_deg": [float(x) for x in Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)]}
 
 
+def _plain(v: Any) -> Any:
+    """A number / string / bool (numpy scalars unwrapped, enums as their value), else None."""
+    if isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(getattr(v, "value", None), str):  # enums
+        return v.value
+    return None
+
+
 def scalar_fields(obj: Any) -> dict[str, Any]:
-    """The plain (number / string / bool) fields of a dataclass-like object."""
+    """The plain fields of a dataclass or a dict: the generic view of a blackboard value no view knows."""
+    items: Iterable[tuple[Any, Any]]
+    if isinstance(obj, Mapping):
+        items = obj.items()
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        items = ((f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj))
+    else:
+        items = vars(obj).items() if hasattr(obj, "__dict__") else ()
     out: dict[str, Any] = {}
-    items = obj.items() if isinstance(obj, dict) else getattr(obj, "__dict__", {}).items()
     for k, v in items:
-        if k.startswith("_"):
-            continue
-        if isinstance(v, (bool, int, float, str, np.floating, np.integer)):
-            out[k] = v.item() if isinstance(v, np.generic) else v
-        elif hasattr(v, "value") and isinstance(v.value, str):  # enums
-            out[k] = v.value
+        if isinstance(k, str) and not k.startswith("_") and (p := _plain(v)) is not None:
+            out[k] = p
     return out
 
 
@@ -94,17 +92,18 @@ def fingerprint(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tobytes() if value.size <= MAX_BLACKBOARD_ARRAY else (id(value), value.shape)
     if isinstance(value, dict):
-        return tuple((k, fingerprint(v) if isinstance(v, (bool, int, float, str)) else _obj_print(v))
+        return tuple((k, fingerprint(v) if isinstance(v, (bool, int, float, str)) else obj_print(v))
                      for k, v in value.items())
     if isinstance(value, (list, tuple)):
         if len(value) <= 64:
-            return (len(value),) + tuple(x if x is None or isinstance(x, (bool, int, float, str)) else _obj_print(x)
+            return (len(value),) + tuple(x if x is None or isinstance(x, (bool, int, float, str)) else obj_print(x)
                                          for x in value)
         return (id(value), len(value))
-    return _obj_print(value)
+    return obj_print(value)
 
 
-def _obj_print(v: Any) -> Any:
+def obj_print(v: Any) -> Any:
+    """An object's identity and plain fields: a result mutated in place (``HoleResult``) still changes it."""
     if isinstance(v, np.ndarray):
         return v.tobytes() if v.size <= MAX_BLACKBOARD_ARRAY else (id(v), v.shape)
     d = getattr(v, "__dict__", None)
@@ -126,150 +125,128 @@ def encode_jpeg(image: np.ndarray) -> bytes | None:
     return buf.tobytes() if ok else None
 
 
-def mask_outline(mask: Any) -> list[np.ndarray]:
+def mask_outline(mask: np.ndarray) -> list[np.ndarray]:
     """Contours of a binary mask (a few hundred bytes instead of a full segmentation image)."""
     import cv2
 
-    m = np.asarray(mask)
-    if m.ndim != 2 or not m.size:
+    if mask.ndim != 2 or not mask.size:
         return []
-    contours, _ = cv2.findContours((m > 0).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    contours, _ = cv2.findContours((mask > 0).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     return [np.vstack([c[:, 0, :], c[:1, 0, :]]).astype(np.float32) for c in contours if len(c) >= 3]
 
 
-def as_box(value: Any) -> tuple[float, float, float, float] | None:
-    """(x0, y0, x1, y1) from a tuple, an array or an object with x0/y0/x1/y1 (or x, y, w, h)."""
-    if value is None:
+def line_segment(line: tuple[float, float], x0: float, x1: float) -> np.ndarray | None:
+    """The fitted edge line y = m x + c (``StationEstimate.line``) between columns x0 and x1."""
+    m, c = line
+    if not (math.isfinite(m) and math.isfinite(c)) or x1 <= x0:
         return None
-    if hasattr(value, "x0"):
-        return (float(value.x0), float(value.y0), float(value.x1), float(value.y1))
-    if hasattr(value, "w") and hasattr(value, "x"):
-        return (float(value.x), float(value.y), float(value.x + value.w), float(value.y + value.h))
-    try:
-        a = [float(x) for x in np.asarray(value, dtype=float).ravel()]
-    except (TypeError, ValueError):
-        return None
-    return tuple(a[:4]) if len(a) >= 4 else None
+    return np.array([[x0, m * x0 + c], [x1, m * x1 + c]], dtype=float)
 
 
-def line_segment(line: Any, box: tuple | None, width: float) -> np.ndarray | None:
-    """A fitted line as two image points: from endpoints, (vx, vy, x0, y0), or y = a x + b."""
-    if line is None:
-        return None
-    ends = first_attr(line, ("endpoints", "points", "p"))
-    if ends is not None:
-        p = as_points2d(ends)
-        if p is not None and len(p) >= 2:
-            return p[:2]
-    if hasattr(line, "slope") and hasattr(line, "intercept"):
-        a, b = float(line.slope), float(line.intercept)
-        x0, x1 = (box[0], box[2]) if box else (0.0, width)
-        return np.array([[x0, a * x0 + b], [x1, a * x1 + b]])
-    p = as_points2d(line)
-    if p is not None and len(p) >= 2:
-        return p[:2]
-    try:
-        v = np.asarray(line, dtype=float).ravel()
-    except (TypeError, ValueError):
-        return None
-    x0, x1 = (box[0], box[2]) if box else (0.0, width)
-    if v.size == 4:  # cv2.fitLine: vx, vy, x0, y0
-        vx, vy, px, py = v
-        if abs(vx) < 1e-12:
-            return None
-        return np.array([[x0, py + (x0 - px) * vy / vx], [x1, py + (x1 - px) * vy / vx]])
-    if v.size == 2:  # y = a x + b
-        a, b = v
-        return np.array([[x0, a * x0 + b], [x1, a * x1 + b]])
-    return None
+def estimate_label(est: StationEstimate) -> str:
+    """The box's label: the class and, when a detector (or the segmenter) found it, its score."""
+    if est.detection is None:
+        return est.label
+    return f"{est.label} {est.detection.score:.2f}"
 
 
 # -- images -------------------------------------------------------------------------------------
+# A twin's frame carries the renderer's ground truth (``Frame.truth``; None from a real camera).
+# The tracer draws it through these two shapes rather than importing the twin's types, so the
+# trace room does not depend on the simulation (the same rule as devices.probe).
+@runtime_checkable
+class StationImageTruth(Protocol):
+    """A station image's truth (``devices.sim.render.StationTruth``): the true top edge."""
+
+    edge_px: tuple[tuple[float, float], tuple[float, float]]
+
+
+@runtime_checkable
+class ArmImageTruth(Protocol):
+    """An arm image's truth (``devices.sim.render.ArmTruth``): the projected hole centres."""
+
+    hole_centres_px: dict[str, tuple[float, float]]
+
+
 class Images:
     """Camera frames (JPEG, once per new capture) and their overlays."""
 
     def __init__(self, rec: rr.RecordingStream):
         self.rec = rec
-        self._seen: dict[str, Any] = {}
+        self._seen: dict[str, tuple[int, float, int]] = {}
+        self._estimates: dict[str, StationEstimate] = {}  # held, so an identity is never reused
         self.captures: dict[str, int] = {}
 
-    def frame(self, name: str, frame: Any) -> None:
-        image = getattr(frame, "image", None)
-        if image is None:
-            return
-        key = (getattr(frame, "seq", None), getattr(frame, "timestamp", None), id(image))
+    def frame(self, name: str, frame: Frame) -> None:
+        key = (frame.seq, frame.timestamp, id(frame.image))
         if self._seen.get(name) == key:
             return
         self._seen[name] = key
-        data = encode_jpeg(image)
+        data = encode_jpeg(frame.image)
         if data is None:
             return
         base = f"cameras/{name}"
         self.rec.log(f"{base}/image", rr.EncodedImage(contents=data, media_type="image/jpeg"))
         self.captures[name] = self.captures.get(name, 0) + 1
-        self.rec.log(f"{base}/capture", rr.AnyValues(seq=int(getattr(frame, "seq", -1) or -1),
-                                                     timestamp=float(getattr(frame, "timestamp", 0.0) or 0.0),
-                                                     camera=str(getattr(frame, "camera", name))))
-        truth = getattr(frame, "truth", None)
-        if truth is not None:
-            self.truth(base, truth)
+        self.rec.log(f"{base}/capture", rr.AnyValues(seq=int(frame.seq), timestamp=float(frame.timestamp),
+                                                     camera=frame.camera))
+        if isinstance(frame.truth, StationImageTruth):
+            self.station_truth(base, frame.truth)
+        elif isinstance(frame.truth, ArmImageTruth):
+            self.arm_truth(base, frame.truth)
 
-    def truth(self, base: str, truth: Any) -> None:
-        edge = first_attr(truth, ("edge_px",))
-        if edge is not None:
-            p = as_points2d(edge)
-            if p is not None:
-                self.rec.log(f"{base}/truth/edge", rr.LineStrips2D([p], colors=[0, 255, 0], radii=0.5))
-        centres = first_attr(truth, ("hole_centres_px",))
-        if isinstance(centres, dict) and centres:
-            ids = list(centres)
-            self.rec.log(f"{base}/truth/holes", rr.Points2D([centres[i] for i in ids], labels=ids,
+    def station_truth(self, base: str, truth: StationImageTruth) -> None:
+        self.rec.log(f"{base}/truth/edge", rr.LineStrips2D([np.asarray(truth.edge_px, float)], colors=[0, 255, 0],
+                                                           radii=0.5))
+
+    def arm_truth(self, base: str, truth: ArmImageTruth) -> None:
+        ids = list(truth.hole_centres_px)
+        if ids:
+            self.rec.log(f"{base}/truth/holes", rr.Points2D([truth.hole_centres_px[i] for i in ids], labels=ids,
                                                            colors=[0, 255, 0], radii=1.5))
 
-    def station_estimate(self, name: str, est: Any) -> None:
+    def station_estimate(self, name: str, est: StationEstimate) -> bool:
+        """Box with class and score, the part's mask outline, the edge points and the fitted line.
+
+        Once per estimate: the blackboard's dict of estimates changes when any camera's does, and
+        the other cameras' overlays are not news. False when ``est`` was already logged.
+        """
+        if self._estimates.get(name) is est:
+            return False
+        self._estimates[name] = est
         base = f"cameras/{name}"
-        box = as_box(first_attr(est, ("box", "bbox", "box_px")))
-        label = first_attr(est, ("label", "class_name", "name"))
-        score = first_attr(est, ("score", "confidence"))
-        if box is not None:
-            text = f"{label}" + (f" {float(score):.2f}" if isinstance(score, (int, float)) else "") if label else None
-            self.rec.log(f"{base}/box", rr.Boxes2D(array=[box], array_format=rr.Box2DFormat.XYXY,
-                                                   labels=[text] if text else None, colors=[255, 200, 0]))
-        mask = first_attr(est, ("mask",))
-        if isinstance(mask, np.ndarray):
-            strips = mask_outline(mask)
+        x0, y0, x1, y1 = (float(v) for v in est.box)
+        if x1 > x0 and y1 > y0:
+            self.rec.log(f"{base}/box", rr.Boxes2D(array=[(x0, y0, x1, y1)], array_format=rr.Box2DFormat.XYXY,
+                                                   labels=[estimate_label(est)], colors=[255, 200, 0]))
+        if est.detection is not None:
+            strips = mask_outline(est.detection.mask)
             if strips:
                 self.rec.log(f"{base}/mask", rr.LineStrips2D(strips, colors=[0, 180, 255], radii=0.8))
-        edge = as_points2d(first_attr(est, ("edge_points", "edge_px", "edges", "edge")))
-        if edge is not None:
-            self.rec.log(f"{base}/edge_points", rr.Points2D(edge, colors=[255, 60, 60], radii=1.0))
-        width = float(mask.shape[1]) if isinstance(mask, np.ndarray) else 1000.0
-        seg = line_segment(first_attr(est, ("line", "fitted_line", "edge_line", "fit")), box, width)
+        if len(est.edge_points):
+            self.rec.log(f"{base}/edge_points", rr.Points2D(est.edge_points[:, :2], colors=[255, 60, 60], radii=1.0))
+        seg = line_segment(est.line, x0, x1)
         if seg is not None:
             self.rec.log(f"{base}/line", rr.LineStrips2D([seg], colors=[255, 0, 255], radii=1.0))
+        return True
 
-    def detections(self, det: Any) -> None:
-        holes = getattr(det, "holes", det if isinstance(det, (list, tuple)) else None)
-        if holes is None:
-            return
-        uv = [(float(h.u), float(h.v)) for h in holes]
-        r = [float(getattr(h, "r", 5.0)) for h in holes]
-        self.rec.log("cameras/arm/detections", rr.Ellipses2D(centers=uv, half_sizes=[(x, x) for x in r],
-                                                             colors=[255, 200, 0], line_radii=1.0))
+    def detections(self, det: HoleDetections) -> None:
+        self.rec.log("cameras/arm/detections", rr.Ellipses2D(
+            centers=[(h.u, h.v) for h in det.holes], half_sizes=[(h.r, h.r) for h in det.holes],
+            colors=[255, 200, 0], line_radii=1.0))
 
-    def registration(self, reg: Any, detections: Any) -> dict[str, float]:
-        ids = list(getattr(reg, "hole_ids", []) or [])
-        px = as_points2d(getattr(reg, "holes_px", None))
-        if px is None or not ids:
+    def registration(self, reg: Registration, detections: HoleDetections | None) -> dict[str, float]:
+        """CAD holes where the registration puts them, and a residual line to each matched detection."""
+        if not reg.hole_ids or not len(reg.holes_px):
             return {}
-        self.rec.log("cameras/arm/cad_holes", rr.Points2D(px, labels=ids, colors=[0, 160, 255], radii=3.0,
+        px = np.asarray(reg.holes_px, float)
+        self.rec.log("cameras/arm/cad_holes", rr.Points2D(px, labels=reg.hole_ids, colors=[0, 160, 255], radii=3.0,
                                                           show_labels=True))
-        matches = getattr(reg, "matches", {}) or {}
-        holes = getattr(detections, "holes", None) or []
+        holes = detections.holes if detections is not None else []
         strips, residuals = [], {}
-        for hid, j in matches.items():
-            if hid in ids and 0 <= j < len(holes):
-                a = px[ids.index(hid)]
+        for hid, j in reg.matches.items():
+            if hid in reg.hole_ids and 0 <= j < len(holes):
+                a = px[reg.hole_ids.index(hid)]
                 b = np.array([holes[j].u, holes[j].v], float)
                 strips.append(np.vstack([a, b]))
                 residuals[hid] = float(np.linalg.norm(a - b))
@@ -278,62 +255,54 @@ class Images:
 
 
 # -- scalars ------------------------------------------------------------------------------------
-def log_scalar(rec: rr.RecordingStream, path: str, value: Any) -> None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
+def log_scalar(rec: rr.RecordingStream, path: str, value: float | None) -> None:
+    """A finite number as a time-series point; None and NaN (not measured) are not points."""
+    if value is None:
         return
+    v = float(value)
     if math.isfinite(v):
         rec.log(path, rr.Scalars(v))
 
 
-def station_pose_scalars(rec: rr.RecordingStream, pose: Any) -> None:
-    for names, path in ((("roll_deg", "alpha_deg", "alpha"), "plots/station/roll_deg"),
-                        (("pitch_deg", "beta_deg", "beta"), "plots/station/pitch_deg"),
-                        (("height_mm", "h_mm", "h"), "plots/station/height_mm")):
-        log_scalar(rec, path, first_attr(pose, names))
+def station_pose_scalars(rec: rr.RecordingStream, pose: StationPose) -> None:
+    log_scalar(rec, "plots/station/roll_deg", pose.roll_deg)
+    log_scalar(rec, "plots/station/pitch_deg", pose.pitch_deg)
+    log_scalar(rec, "plots/station/height_mm", pose.height_mm)
 
 
-def trace_xy(trace: Any) -> tuple[np.ndarray, np.ndarray] | None:
-    """(angle_deg, torque) arrays from an Nx2 array, a dict or an object with angle/torque arrays."""
-    if trace is None:
+def trace_xy(trace: tuple[tuple[float, float, float], ...]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(angle_deg, torque_nm) arrays from a ``HoleResult.trace`` of (t, torque_nm, angle_deg) samples."""
+    if not len(trace):
         return None
-    a = first_attr(trace, ("angle_deg", "angle", "angles"))
-    t = first_attr(trace, ("torque_nm", "torque", "torques", "torque_cnm"))
-    if a is not None and t is not None:
-        a, t = np.asarray(a, float).ravel(), np.asarray(t, float).ravel()
-    else:
-        try:
-            arr = np.asarray(trace, dtype=float)
-        except (TypeError, ValueError):
-            return None
-        if arr.ndim != 2 or arr.shape[1] < 2 or not len(arr):
-            return None
-        if arr.shape[1] >= 3:  # screwdrive.devices.interfaces.TighteningResult: (t, torque_nm, angle_deg)
-            a, t = arr[:, 2], arr[:, 1]
-        else:  # (angle, torque)
-            a, t = arr[:, 0], arr[:, 1]
-    n = min(len(a), len(t))
-    return (a[:n], t[:n]) if n else None
+    arr = np.asarray(trace, dtype=float).reshape(len(trace), -1)
+    return arr[:, 2], arr[:, 1]
+
+
+def hole_result_fields(res: HoleResult) -> dict[str, Any]:
+    """What a hole's result row shows: every field but the trace (plotted apart); unset ones left out."""
+    out: dict[str, Any] = {"id": res.id, "result": res.result, "attempts": int(res.attempts), "code": res.code,
+                           "message": res.message}
+    for name, value in (("torque_nm", res.torque_nm), ("angle_deg", res.angle_deg),
+                        ("misalignment_mm", res.misalignment_mm)):
+        if value is not None:
+            out[name] = float(value)
+    return out
+
+
+def registration_fields(reg: Registration) -> dict[str, Any]:
+    return {"status": reg.status, "message": reg.message, "method": reg.method, "rms_px": float(reg.rms_px),
+            "mm_per_px": float(reg.mm_per_px), "rotation_deg": float(reg.rotation_deg),
+            "matched": len(reg.matches), "alternatives": int(reg.alternatives)}
 
 
 # -- the 3D world -------------------------------------------------------------------------------
-CALIB_NAMES = {
-    "T_M_B": ("T_M_B", "arm_base", "T_platform_arm"),
-    "T_F_C": ("T_F_C", "camera", "arm_camera", "T_flange_camera"),
-    "T_F_TCP": ("T_F_TCP", "tcp", "tool", "T_flange_tcp"),
-}
-
-
-def _call(obj: Any, name: str) -> Any:
-    f = getattr(obj, name, None)
-    if f is None:
-        return None
-    return f() if callable(f) else f
+def hole_radius_m(hole: Hole) -> float:
+    """A hole's drawn radius; ``Hole`` fills in ``diameter_mm`` (the ISO clearance) when the part file omits it."""
+    return (hole.diameter_mm or 0.0) / 2000.0
 
 
 class World:
-    """Poses from ``ctx.cell`` (when there is one), logged when they change.
+    """Poses from the run's cell (when there is one), logged when they change.
 
     Entity tree (frames of DESIGN.md, Fig. 5)::
 
@@ -350,7 +319,7 @@ class World:
                                     (hide world/truth to see only what the robot believes)
     """
 
-    def __init__(self, rec: rr.RecordingStream, ctx: Any, warn: Callable[[str, BaseException], None]):
+    def __init__(self, rec: rr.RecordingStream, ctx: Context | None, warn: Callable[[str, BaseException], None]):
         self.rec, self.ctx, self.warn = rec, ctx, warn
         self._last: dict[str, Any] = {}
         self._static_done = False
@@ -360,8 +329,8 @@ class World:
         self.calib: dict[str, np.ndarray] = {}
 
     @property
-    def cell(self) -> Any:
-        return getattr(self.ctx, "cell", None)
+    def cell(self) -> Cell | None:
+        return self.ctx.cell if self.ctx is not None else None
 
     def _changed(self, key: str, value: Any) -> bool:
         old = self._last.get(key)
@@ -384,23 +353,17 @@ class World:
         return True
 
     def static(self) -> None:
+        """The cell's fixed frames: the arm's mount (cell geometry) and the nominal calibration."""
         self._static_done = True
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         cell = self.cell
         if cell is None:
             return
-        calib = first_attr(cell, ("calibration", "calib", "extrinsics"))
-        for key, names in CALIB_NAMES.items():
-            T = as_pose(first_attr(calib, names)) if calib is not None else None
-            if T is None:
-                T = as_pose(first_attr(cell, names))
-            if T is None:
-                T = as_pose(first_attr(getattr(cell, "geometry", None), names))
-            if T is not None:
-                self.calib[key] = T
-        T_B_WS = as_pose(first_attr(calib, ("T_B_WS",))) if calib is not None else None
-        if T_B_WS is not None:  # the workstation where a nominal dock puts it
-            self._pose("world/base/arm/station", T_B_WS, 0.1)
+        cal = cell.calibration
+        self.calib = {"T_F_C": cal.T_F_C.T, "T_F_TCP": cal.T_F_TCP.T}
+        if cell.geometry is not None:
+            self.calib["T_M_B"] = cell.geometry.T_M_B.T
+        self._pose("world/base/arm/station", cal.T_B_WS.T, 0.1)  # where a nominal dock puts the workstation
         self.rec.log("world/base/footprint", rr.Boxes3D(centers=[[0, 0, 0.18]], half_sizes=[[0.445, 0.295, 0.18]],
                                                         colors=[90, 90, 90, 80]), static=True)
 
@@ -413,75 +376,53 @@ class World:
         self._n += 1
         # Device pose queries cost (the twin's forward kinematics ~0.2 ms): every tick while a thing
         # moves, every IDLE_EVERY ticks while it stands still; the twin's truth every TRUTH_EVERY.
-        for role, method, path, axis in (("base", "pose", "world/base", 0.3),
-                                         ("arm", "flange_pose", "world/base/arm/flange", 0.08)):
-            dev = getattr(cell, role, None)
-            if dev is None or (self._n - self._moved.get(path, -99) > 2 and self._n % IDLE_EVERY):
+        for path, query, axis in (("world/base", cell.base.pose, 0.3),
+                                  ("world/base/arm/flange", cell.arm.flange_pose, 0.08)):
+            if self._n - self._moved.get(path, -99) > 2 and self._n % IDLE_EVERY:
                 continue
-            if self._pose(path, as_pose(_call(dev, method)), axis):
+            if self._pose(path, np.asarray(query(), float), axis):
                 self._moved[path] = self._n
         if self._n == 1:
             self._pose("world/base/arm", self.calib.get("T_M_B"), 0.15)
             self._pose("world/base/arm/flange/camera", self.calib.get("T_F_C"), 0.05)
             self._pose("world/base/arm/flange/tcp", self.calib.get("T_F_TCP"), 0.03)
-        world = getattr(cell, "world", None)
-        if world is not None and self._n % TRUTH_EVERY == 1:
-            self.truth(world)
+        if cell.probe is not None and self._n % TRUTH_EVERY == 1:
+            self.truth(cell.probe)
 
-    def truth(self, world: Any) -> None:
-        """Every ``T_map_X`` (attribute or zero-argument method) of the twin's world, as world/truth/X."""
-        names = self._last.get("_truth_names")
-        if names is None:
-            names = [n for n in dir(world) if n.startswith("T_map_") or n.startswith("T_M_")]
-            self._last["_truth_names"] = names
-        for n in names:
-            try:
-                T = as_pose(_call(world, n))
-            except Exception:  # noqa: BLE001 - a property of the twin may not be ready yet
-                continue
-            if T is None:
-                continue
-            frame = n.split("_", 2)[2]
-            parent = "world/truth" if n.startswith("T_map_") else "world/truth/base"
-            self._pose(f"{parent}/{frame}", T, 0.1)
-            part = getattr(self.ctx, "part", None) or getattr(self.cell, "part", None)
+    def truth(self, probe: TruthProbe) -> None:
+        """The twin's true poses (``probe.poses()``: frame name -> T_map_X), as world/truth/X; the
+        part's ("P") with its CAD holes."""
+        part = self.ctx.part if self.ctx is not None else None
+        for frame, T in probe.poses().items():
+            self._pose(f"world/truth/{frame}", np.asarray(T, float), 0.1)
             if frame == "P" and part is not None and "_truth_holes" not in self._last:
                 self._last["_truth_holes"] = True
-                self.rec.log(f"{parent}/P/holes", rr.Points3D(
+                self.rec.log("world/truth/P/holes", rr.Points3D(
                     [h.position_m for h in part.holes], labels=[h.id for h in part.holes],
-                    radii=[h.diameter_mm / 2000.0 for h in part.holes], colors=[0, 200, 0]), static=True)
+                    radii=[hole_radius_m(h) for h in part.holes], colors=[0, 200, 0]), static=True)
 
-    def part_estimate(self, T_B_P: np.ndarray | None) -> None:
-        part = getattr(self.ctx, "part", None)
-        if T_B_P is None:
-            return
+    def part_estimate(self, T_B_P: np.ndarray) -> None:
         self._pose("world/base/arm/part", T_B_P, 0.05)
+        part = self.ctx.part if self.ctx is not None else None
         if part is not None and not self._last.get("_part_holes"):
             self._last["_part_holes"] = True
             holes = part.holes
             self.rec.log("world/base/arm/part/holes", rr.Points3D(
                 [h.position_m for h in holes], labels=[h.id for h in holes],
-                radii=[h.diameter_mm / 2000.0 for h in holes], colors=[0, 160, 255]), static=True)
+                radii=[hole_radius_m(h) for h in holes], colors=[0, 160, 255]), static=True)
 
-    def targets(self, targets: dict) -> None:
-        ids, pts = [], []
-        for hid, T in targets.items():
-            T = as_pose(T)
-            if T is not None:
-                ids.append(str(hid))
-                pts.append(T[:3, 3])
-        if pts:
-            self.rec.log("world/base/arm/holes/target", rr.Points3D(pts, labels=ids, colors=[255, 200, 0],
-                                                                    radii=0.0015))
+    def targets(self, targets: Mapping[str, np.ndarray]) -> None:
+        """``HOLE_TARGETS``: hole id -> T_B_TCP, the tip's pose touching the hole."""
+        ids = [str(h) for h in targets]
+        if ids:
+            self.rec.log("world/base/arm/holes/target", rr.Points3D([np.asarray(T, float)[:3, 3]
+                                                                     for T in targets.values()],
+                                                                    labels=ids, colors=[255, 200, 0], radii=0.0015))
 
     def tcp_in_base(self) -> np.ndarray | None:
-        arm = getattr(self.cell, "arm", None)
-        T_B_F = as_pose(_call(arm, "flange_pose")) if arm is not None else None
-        T_F_TCP = self.calib.get("T_F_TCP")
-        if T_B_F is None:
+        cell = self.cell
+        if cell is None:
             return None
+        T_B_F = np.asarray(cell.arm.flange_pose(), float)
+        T_F_TCP = self.calib.get("T_F_TCP")
         return T_B_F @ T_F_TCP if T_F_TCP is not None else T_B_F
-
-
-BLACKBOARD_SPECIAL = {keys.STATION_FRAMES, keys.STATION_ESTIMATES, keys.ARM_FRAME, keys.HOLE_DETECTIONS,
-                      keys.HOLE_REGISTRATION, keys.HOLE_TARGETS, keys.HOLE_RESULTS}

@@ -5,16 +5,13 @@ Every one builds the real py_trees class; nothing here ticks anything itself.
 
 from __future__ import annotations
 
-import operator
 from typing import Any, Literal
 
 from py_trees import composites, decorators
-from py_trees.common import ComparisonExpression, OneShotPolicy, ParallelPolicy, Status
-from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
+from py_trees.common import ComparisonExpression, OneShotPolicy, ParallelPolicy
 
-_STATUS = {"success": Status.SUCCESS, "failure": Status.FAILURE, "running": Status.RUNNING}
-_OPS = {"eq": operator.eq, "ne": operator.ne, "lt": operator.lt, "le": operator.le, "gt": operator.gt,
-        "ge": operator.ge}
+from screwdrive.behaviours.basic import COMPARISONS, STATUSES
+from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
 
 
 class MemoryParams(NodeParams):
@@ -65,7 +62,7 @@ def _parallel(name, children, p: ParallelParams, ctx):
 
 
 def _guard(name, child, p: GuardParams, ctx):
-    check = ComparisonExpression(variable=p.key, value=p.value, operator=_OPS[p.op])
+    check = ComparisonExpression(variable=p.key, value=p.value, operator=COMPARISONS[p.op])
 
     def condition(blackboard) -> bool:  # py_trees passes the guard's client when the arg is named so
         return check.operator(blackboard.get(check.variable), check.value)
@@ -106,7 +103,7 @@ SPECS: list[NodeSpec] = [
                lambda name, child, p, ctx: decorators.OneShot(
                    name=name, child=child, policy=OneShotPolicy[p.policy.upper()]), OneShotParams),
     _decorator("condition", "RUNNING until the child returns `status`, then SUCCESS.",
-               lambda name, child, p, ctx: decorators.Condition(name=name, child=child, status=_STATUS[p.status]),
+               lambda name, child, p, ctx: decorators.Condition(name=name, child=child, status=STATUSES[p.status]),
                ConditionParams),
     _decorator("status_to_blackboard", "Passes the child's status through and writes it to blackboard `key`.",
                lambda name, child, p, ctx: decorators.StatusToBlackboard(

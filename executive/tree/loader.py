@@ -29,6 +29,7 @@ from typing import Any
 
 import py_trees
 import yaml
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeSpec, Registry
 from screwdrive.spec import schema as yamlspec

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from screwdrive.behaviours.frames import (
     camera_view_pose,
     flange_for,

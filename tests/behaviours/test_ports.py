@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from screwdrive.executive.run.session import compile_only
 
 

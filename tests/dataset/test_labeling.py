@@ -14,6 +14,7 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper
+
 from screwdrive.dataset.labeling import (
     GrabCutSegmenter,
     LabelingError,
@@ -26,9 +27,8 @@ from screwdrive.dataset.labeling import (
     polygon_to_mask,
     representatives,
 )
-from screwdrive.executive.cli.vision import label as label_cli
+from screwdrive.executive.cli.main import main as cli_main
 from screwdrive.perception.metrics import mask_iou
-
 from tests.support.paths import REPO
 
 PARTS = ("assembly_object_1", "assembly_object_2")
@@ -106,7 +106,7 @@ def test_label_tool_on_twin_images_reaches_iou(twin_folder, tmp_path):
         ys, xs = np.nonzero(truth[it.path.name])
         clicks += ["--click", f"{cls}={xs.mean():.0f},{ys.mean():.0f}"]
     out = tmp_path / "dataset"
-    assert label_cli.main([str(folder), "--out", str(out), "--quiet", *clicks]) == 0
+    assert cli_main(["label", str(folder), "--out", str(out), "--quiet", *clicks]) == 0
     # Ultralytics layout: images/<split>, labels/<split>, data.yaml with the class mapping
     data = (out / "data.yaml").read_text()
     for line in ("train: images/train", "val: images/val", "test: images/test", "  0: assembly_object_1",
@@ -138,12 +138,12 @@ def test_grabcut_keeps_the_clicked_object():
 
 
 def test_cli_bad_input_exits_2(tmp_path, capsys):
-    assert label_cli.main([str(tmp_path / "nope"), "--out", str(tmp_path / "d")]) == 2
+    assert cli_main(["label", str(tmp_path / "nope"), "--out", str(tmp_path / "d")]) == 2
     cv2.imwrite(str(tmp_path / "p_train_1.png"), np.zeros((20, 30, 3), np.uint8))
-    assert label_cli.main([str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=5"]) == 2
-    assert label_cli.main([str(tmp_path), "--out", str(tmp_path / "d"), "--click", "q=5,5"]) == 2
-    assert label_cli.main([str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=50,5"]) == 2
-    assert label_cli.main([str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=5,5",
+    assert cli_main(["label", str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=5"]) == 2
+    assert cli_main(["label", str(tmp_path), "--out", str(tmp_path / "d"), "--click", "q=5,5"]) == 2
+    assert cli_main(["label", str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=50,5"]) == 2
+    assert cli_main(["label", str(tmp_path), "--out", str(tmp_path / "d"), "--click", "p=5,5",
                            "--segmenter", "sam2-onnx"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and "SAM2" in err and err.count("error:") == 5
@@ -172,8 +172,9 @@ def test_click_page_collects_and_rescales_clicks(tmp_path):
     port = _free_port()
     out = tmp_path / "ds"
     result = {}
-    t = threading.Thread(target=lambda: result.setdefault("rc", label_cli.main(
-        [str(tmp_path), "--out", str(out), "--port", str(port), "--scale", "0.5", "--timeout", "20", "--quiet"])))
+    t = threading.Thread(target=lambda: result.setdefault("rc", cli_main(
+        ["label", str(tmp_path), "--out", str(out), "--port", str(port), "--scale", "0.5", "--timeout", "20",
+         "--quiet"])))
     t.start()
     base = f"http://127.0.0.1:{port}"
     for _ in range(100):  # wait for the server
@@ -205,7 +206,7 @@ def test_click_page_collects_and_rescales_clicks(tmp_path):
 
 def test_click_page_times_out(tmp_path, capsys):
     cv2.imwrite(str(tmp_path / "w_train_1.png"), np.zeros((20, 30, 3), np.uint8))
-    rc = label_cli.main([str(tmp_path), "--out", str(tmp_path / "d"), "--port", "0", "--timeout", "0.2"])
+    rc = cli_main(["label", str(tmp_path), "--out", str(tmp_path / "d"), "--port", "0", "--timeout", "0.2"])
     assert rc == 2 and "no click for w" in capsys.readouterr().err
 
 
@@ -277,7 +278,7 @@ def test_sam2_onnx_path_with_standin_models(tmp_path):
     assert mask_iou(best.mask, truth) > 0.85
     # the CLI runs the same path
     cv2.imwrite(str(tmp_path / "blk_train_1.png"), img)
-    assert label_cli.main([str(tmp_path), "--out", str(tmp_path / "ds"), "--segmenter", "sam2-onnx",
+    assert cli_main(["label", str(tmp_path), "--out", str(tmp_path / "ds"), "--segmenter", "sam2-onnx",
                            "--sam2-encoder", str(enc), "--sam2-decoder", str(dec), "--click", "blk=64,48",
                            "--quiet"]) == 0
     assert (tmp_path / "ds" / "labels" / "train" / "blk_train_1.txt").is_file()

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+
 from screwdrive.perception import metrics
 from screwdrive.perception.calibration import angular_offset, calibrate_camera_tcp
 from screwdrive.perception.geometry import invert, make_pose, transform_points

@@ -7,10 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from screwdrive.executive.cli.vision import perceive as perceive_cli
 from screwdrive.perception.part import load_part
 from screwdrive.trees import trees_root
-
 from tests.support.synth import hole_plate, pattern_to_image, station_box
 
 PART = str(trees_root() / "parts/assembly_object_1.yaml")

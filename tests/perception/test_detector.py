@@ -5,6 +5,7 @@ import pytest
 
 onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+
 from screwdrive.perception.detector import DetectorError, YoloSegDetector  # noqa: E402
 from screwdrive.perception.metrics import box_iou, mask_iou  # noqa: E402
 

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+
 from screwdrive.perception.holes import HoleDetectionError, detect_holes
 from screwdrive.perception.part import load_part
 from screwdrive.trees import trees_root
-
 from tests.support.synth import hole_plate, pattern_to_image
 
 PART = load_part(trees_root() / "parts/assembly_object_1.yaml")

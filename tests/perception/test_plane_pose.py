@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from screwdrive.perception.geometry import CameraIntrinsics
 from screwdrive.perception.part import load_part
 from screwdrive.perception.plane_pose import estimate_plane_pose

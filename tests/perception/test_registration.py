@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+
 from screwdrive.perception.geometry import CameraIntrinsics, make_pose, transform_points
 from screwdrive.perception.holes import HoleDetection, HoleDetections
 from screwdrive.perception.part import load_part
 from screwdrive.perception.plane_pose import estimate_plane_pose
 from screwdrive.perception.registration import register_holes
 from screwdrive.trees import trees_root
-
 from tests.support.synth import pattern_to_image
 
 P1 = load_part(trees_root() / "parts/assembly_object_1.yaml")  # 180-degree symmetric rectangle

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from screwdrive.perception.station import StationSettings, estimate_station_pose, fit_line_robust
 
+from screwdrive.perception.station import StationSettings, estimate_station_pose, fit_line_robust
 from tests.support.synth import station_box
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from screwdrive.devices.cell import load_cell
 from screwdrive.devices.clock import VirtualClock
 from screwdrive.devices.sim.scenario import Scenario, loads_scenario
@@ -33,7 +34,7 @@ def arrive(cell, clock) -> None:
 
 def flange_over_hole(cell, hole_id: str, offset_mm=(0.0, 0.0, 0.0), true_tool: bool = True) -> np.ndarray:
     """T_B_F putting the (true or nominal) TCP on a hole of the TRUE part, offset in the hole frame."""
-    w = cell.world
+    w = cell.probe.world
     hole = w.part.hole(hole_id)
     T_P_H = make_pose(np.diag([1.0, -1.0, -1.0]), hole.position_m + np.array(offset_mm) / 1000.0)
     T_B_TCP = compose(w.T_B_P(cell.base.pose()), T_P_H)

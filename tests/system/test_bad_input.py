@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from screwdrive.executive.cli.main import main
 from screwdrive.executive.tree.loader import load_variant
 from screwdrive.spec.schema import SpecError, loads
-
 from tests.support.paths import REPO
 
 CORPUS = Path(__file__).parent / "corpus"

@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+
 from screwdrive.executive.cli.main import main
 from screwdrive.executive.studies.torture import check, torture
 
@@ -73,10 +74,12 @@ def test_kill_mid_tightening_then_resume_rechecks_instead_of_refusing(tmp_path):
 
 
 def test_short_seeded_torture(tmp_path):
-    rep = torture(kills=6, rng=11, journal_points=2, workdir=tmp_path / "t", cycle_wall_s=8.0)
+    # paced (~7 s a cycle) so that the kills land inside the cycle whatever the machine's speed: an
+    # unpaced cycle takes under a second, and then the first resumed run may simply finish
+    rep = torture(kills=6, rng=11, journal_points=2, workdir=tmp_path / "t", cycle_wall_s=8.0, tick_sleep=0.005)
     assert rep.ok, rep.violations
     # the two journal-point kills are deterministic; how many random wall-delay kills land before
-    # the cycle finishes depends on the machine's speed
+    # the cycle finishes still depends on the machine's speed
     assert len(rep.kills) >= 3
 
 

@@ -9,6 +9,7 @@ import sqlite3
 
 import py_trees
 import pytest
+
 from screwdrive.behaviours import keys
 from screwdrive.executive.journal import JournalError
 from screwdrive.executive.testing.assertions import (
@@ -34,7 +35,7 @@ def test_every_hole_ok_on_the_default_profile(screwdrive, variant, seed):
         assert_hole_ok(r, hole, attempts=1)
     # the twin's truth agrees: every hole holds exactly one screw, each within its allowance
     assert_no_double_screw(r)
-    assert r.world.screwed == set(r.holes)
+    assert r.probe.screwed_holes() == set(r.holes)
 
 
 @pytest.mark.parametrize("scenario", ["base_stop_navigating", "base_stop_docking", "base_stop_capturing",
@@ -48,7 +49,7 @@ def test_safety_stop_in_each_phase_halts_at_once_and_resumes(screwdrive, scenari
     assert_no_motion_during_stop(r, max_ticks_to_halt=1)  # also: no motion command, no tightening started
     assert_resumed_after_clearance(r, stops=1)  # cleared_at is set and the cycle finished after it
     assert_no_double_screw(r)
-    assert r.world.screwed == set(r.holes)
+    assert r.probe.screwed_holes() == set(r.holes)
     assert_reached(r, "Cell/Safety hold/Halt all motion")
 
 
@@ -57,7 +58,7 @@ def test_stop_mid_tightening_rechecks_and_retries_without_double_screw(screwdriv
     assert_status(r, "success")
     interrupted = [h for h in r.holes.values() if h["attempts"] == 2]
     assert len(interrupted) == 1, r.explain()
-    attempts = r.world.attempts
+    attempts = r.twin.attempts
     assert [a.code for a in attempts].count("ABORTED") == 1
     assert_no_double_screw(r)
 
@@ -180,7 +181,7 @@ def test_resume_with_every_hole_already_finished_screws_nothing(tmp_path):
     jr.close()
     r = run_tree("assembly_object_1", journal=path, resume=True)
     assert r.ok, r.explain()
-    assert r.world.stats.tightenings == 0 and all(h["attempts"] == 0 for h in r.holes.values())
+    assert r.probe.stats().tightenings == 0 and all(h["attempts"] == 0 for h in r.holes.values())
 
 
 def _journal_with_open_attempt(path, seq_before):
@@ -196,10 +197,10 @@ def _journal_with_open_attempt(path, seq_before):
 def test_open_attempt_with_an_unmoved_persistent_counter_never_started(tmp_path):
     _journal_with_open_attempt(tmp_path / "j.sqlite", 0)  # the twin's controller counter is 0 too
     r = run_tree("assembly_object_1", journal=tmp_path / "j.sqlite", resume=True)
-    assert r.ok and r.holes["1"]["attempts"] == 2 and r.world.stats.double_screws == 0
+    assert r.ok and r.holes["1"]["attempts"] == 2 and r.probe.stats().double_screws == 0
     from screwdrive.executive.journal import Journal
 
-    first = next(a for a in Journal(tmp_path / "j.sqlite", r.world.clock).attempts() if a.hole_id == "1")
+    first = next(a for a in Journal(tmp_path / "j.sqlite", r.twin.clock).attempts() if a.hole_id == "1")
     assert first.code == "NOT_STARTED"
 
 
@@ -213,7 +214,7 @@ def test_open_attempt_without_a_result_is_flagged_for_the_operator(tmp_path):
 
     r = run_tree("assembly_object_1", journal=tmp_path / "j.sqlite", resume=True, session_hook=not_persistent)
     assert r.status == "failure" and r.holes["1"]["result"] == "operator" and r.holes["1"]["attempts"] == 1
-    assert "1" not in r.world.screwed and all(h["result"] == "ok" for k, h in r.holes.items() if k != "1")
+    assert "1" not in r.probe.screwed_holes() and all(h["result"] == "ok" for k, h in r.holes.items() if k != "1")
 
 
 def test_halt_is_commanded_once_per_stop_not_every_tick():
@@ -223,4 +224,4 @@ def test_halt_is_commanded_once_per_stop_not_every_tick():
     assert r.ok, r.explain()
     (stop,) = r.safety_stops
     assert stop["ticks_to_halt"] == 0
-    assert len(r.world.stats.halt_times) == 2  # base and arm, once, for a stop lasting 160 ticks
+    assert len(r.twin.stats.halt_times) == 2  # base and arm, once, for a stop lasting 160 ticks

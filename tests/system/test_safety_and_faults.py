@@ -5,6 +5,7 @@ Default run: 20 random safety seeds and the permanent-drop column of the device 
 from __future__ import annotations
 
 import pytest
+
 from screwdrive.executive.studies.bench_reliability import fault_cases, run_fault_case, run_safety_seed, safety_scenario
 
 

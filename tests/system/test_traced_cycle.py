@@ -1,15 +1,20 @@
-"""The tracer on the real cycle (trees/assembly_object_1.yaml); skipped until that tree exists."""
+"""The tracer on the real cycle (trees/assembly_object_1.yaml), read back from the recording.
+
+Slow (a whole cycle in a subprocess): run with ``--run-slow``. The overlays are checked against
+what the real perception types carry, which a synthetic test can only imitate.
+"""
 
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
 import pytest
+
 from screwdrive.behaviours import keys
 from screwdrive.trees import trees_root
-
 from tests.support.rrd import cli_env, read_rrd, rerun_cli, rows_with
 
 TREE = trees_root() / "assembly_object_1.yaml"
@@ -27,7 +32,7 @@ def _not_ready() -> str:
     return ""
 
 
-pytestmark = pytest.mark.skipif(bool(_not_ready()), reason=_not_ready() or "ready")
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(bool(_not_ready()), reason=_not_ready() or "ready")]
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +64,27 @@ def test_images_at_the_captures(cycle):
     assert rows_with(rec, "cameras/arm/cad_holes", "Points2D:labels")
 
 
+def test_station_mask_and_scored_label_per_capture(cycle):
+    """Each station capture gets its estimate drawn: the detection's mask outline and a box
+    labelled with the class and the detection's score."""
+    _, _, rec, _ = cycle
+    for cam in ("c1", "c2"):
+        caps = rows_with(rec, f"cameras/{cam}/capture", "seq")
+        masks = rows_with(rec, f"cameras/{cam}/mask", "LineStrips2D:strips")
+        labels = rows_with(rec, f"cameras/{cam}/box", "Boxes2D:labels")
+        assert caps and len(masks) == len(caps), (cam, len(caps), len(masks))
+        assert all(len(r["LineStrips2D:strips"]) >= 1 for r in masks), cam
+        assert len(labels) == len(caps), cam
+        for row in labels:
+            text = row["Boxes2D:labels"][0]
+            m = re.fullmatch(r"assembly_object_1 (\d\.\d\d)", text)
+            assert m and 0.0 < float(m.group(1)) <= 1.0, (cam, text)
+
+
 def test_final_per_hole_results(cycle):
     _, _, rec, _ = cycle
     import py_trees  # noqa: F401 - the run was in a subprocess: compare with the part's holes
+
     from screwdrive.executive.run.session import open_session
 
     part = open_session("assembly_object_1").ctx.part

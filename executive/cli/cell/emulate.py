@@ -73,7 +73,7 @@ def start_emulators(kinds: list[str], cell: Path | None, speedup: float = 1.0, f
             print(f"kolver: controller on {emu.slave_name} (symlink {emu.link})", file=out)
         if "station" in kinds:
             from screwdrive.devices.emulators.station import EmulatedStationHardware
-            from screwdrive.devices.station.link import StationServer
+            from screwdrive.devices.station.server import StationServer
 
             o = opts("workstation", "station_tcp")
             hw = EmulatedStationHardware(s.get("path"))

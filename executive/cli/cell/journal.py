@@ -7,18 +7,19 @@ import sys
 from pathlib import Path
 
 from screwdrive.devices.clock import WallClock
+from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.journal import Journal, JournalError
 
 
 def cmd_journal(args: argparse.Namespace) -> int:
     if not Path(args.path).is_file():
         print(f"screwdrive: {args.path}: no such journal", file=sys.stderr)
-        return 2
+        return Exit.INVALID
     try:
         jr = Journal(args.path, WallClock())
         if not jr.integrity_ok():
             print(f"screwdrive: {args.path}: the journal fails SQLite's integrity check", file=sys.stderr)
-            return 2
+            return Exit.INVALID
         if args.export:
             text = jr.export(args.export)
             if args.output:
@@ -26,7 +27,7 @@ def cmd_journal(args: argparse.Namespace) -> int:
                 print(f"wrote {args.output}")
             else:
                 sys.stdout.write(text)
-            return 0
+            return Exit.OK
         cycles = jr.cycles()
         if not cycles:
             print("no cycles recorded")
@@ -36,10 +37,10 @@ def cmd_journal(args: argparse.Namespace) -> int:
             attempts = len(jr.attempts(c.id))
             print(f"#{c.id:<4} {c.started_wall}  {c.variant:<20} seed {c.seed!s:<5} {c.status:<11} "
                   f"holes ok {ok}/{len(holes) if holes else 0}, {attempts} attempts  {c.message}")
-        return 0
+        return Exit.OK
     except JournalError as exc:
         print(f"screwdrive: {exc}", file=sys.stderr)
-        return 2
+        return Exit.INVALID
 
 
 def add_parser(sub) -> None:

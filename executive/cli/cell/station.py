@@ -19,41 +19,35 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 
 import yaml
+
 from screwdrive.executive.run.runner import wait_for_signal
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from screwdrive.devices.station.link import PiStationHardware, StationServer
+    from screwdrive.devices.station.protocol import StationConfigError
+    from screwdrive.devices.station.server import StationServiceConfig, make_station_server
 
     try:
         with open(args.config, encoding="utf-8") as f:
-            cfg = yaml.safe_load(f) or {}
+            raw = yaml.safe_load(f) or {}
     except (OSError, yaml.YAMLError) as exc:
         print(f"error: cannot read {args.config}: {exc}", file=sys.stderr)
         return 2
-    token = cfg.get("token") or os.environ.get(cfg.get("token_env") or "SCREWDRIVE_STATION_TOKEN", "")
-    if not token:
-        print("error: no shared token (set `token:` or `token_env:` in the config)", file=sys.stderr)
+    try:
+        cfg = StationServiceConfig.from_dict(raw)
+    except StationConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     try:
-        if cfg.get("emulated"):
-            from screwdrive.devices.emulators.station import EmulatedStationHardware
-
-            hw = EmulatedStationHardware(cfg.get("cell"))
-        else:
-            hw = PiStationHardware(cfg.get("cameras") or {}, cfg.get("lights_pin"), cfg.get("gripper_pin"))
-        srv = StationServer(hw, token, host=str(cfg.get("host", "0.0.0.0")), port=int(cfg.get("port", 5700)),
-                            encoding=str(cfg.get("encoding", "jpg")))
+        srv = make_station_server(cfg)
     except Exception as exc:
         print(f"error: cannot start the station server: {exc}", file=sys.stderr)
         return 1
-    print(f"station: serving on {srv.server.server_address[0]}:{srv.port} (cameras {', '.join(hw.camera_names)})",
-          flush=True)
+    print(f"station: serving on {srv.host}:{srv.port} (cameras {', '.join(srv.hw.camera_names)})", flush=True)
     srv.start()
     try:
         wait_for_signal()

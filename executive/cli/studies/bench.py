@@ -7,6 +7,7 @@ import json
 import statistics
 import time
 
+from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.studies import bench_perception, bench_reliability, bench_trace
 
 
@@ -19,7 +20,7 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
     else:
         for k, v in out.items():
             print(f"{k:<28} {v:.1f}" if isinstance(v, float) else f"{k:<28} {v}")
-    return 0
+    return Exit.OK
 
 
 def cmd_bench_cycle(args: argparse.Namespace) -> int:
@@ -47,14 +48,14 @@ def cmd_bench_cycle(args: argparse.Namespace) -> int:
         print(f"{args.tree} ({args.method}): {args.cycles} cycles, wall median {out['wall_s_median']:.2f} s "
               f"(max {out['wall_s_max']:.2f} s), simulated median {out['sim_s_median']:.1f} s, "
               f"outcomes {out['outcomes']}")
-    return 0
+    return Exit.OK
 
 
 def add_parser(sub) -> None:
     bench = sub.add_parser("bench", help="benchmarks (render, perception, cycle, trace)",
                            description="Measured figures for the README: each prints a table, --json for scripts.")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
-    bench.set_defaults(func=lambda args: (bench.print_help(), 2)[1])
+    bench.set_defaults(func=lambda args: (bench.print_help(), Exit.INVALID)[1])
 
     p = bsub.add_parser("render", help="twin render time of an arm and a station image (one core)")
     p.add_argument("--repeats", type=int, default=10)

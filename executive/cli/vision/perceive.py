@@ -15,20 +15,21 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+from screwdrive.executive.cli.exit import Exit
+from screwdrive.spec.errors import UserError
 
 
-class BadInput(Exception):
+class BadInput(UserError):
     """Bad command-line input: exit 2."""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``perceive`` with its ``holes`` and ``station`` subcommands."""
     p = subparsers.add_parser(
         "perceive", help="run perception on one image (debugging)",
         description="Run one perception step on a single image and print what it found.")
     sub = p.add_subparsers(dest="perceive_command", metavar="STEP")
-    p.set_defaults(func=lambda args: (p.print_help(), EXIT_BAD_INPUT)[1])
+    p.set_defaults(func=lambda args: (p.print_help(), Exit.INVALID)[1])
 
     h = sub.add_parser(
         "holes", help="detect screw holes and register the CAD pattern (arm camera image)",
@@ -92,7 +93,7 @@ def _read_image(path: str) -> np.ndarray:
     if img.size == 0 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):
         raise BadInput(f"image {path!r} has an unusable shape {img.shape}")
     if img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
+        img = (img // 256).astype(np.uint8)
     if img.dtype != np.uint8:
         raise BadInput(f"image {path!r} has unsupported pixel type {img.dtype}")
     if img.ndim == 3 and img.shape[2] == 4:
@@ -110,10 +111,10 @@ def _guard(fn):
             return fn(args)
         except BadInput as e:
             print(f"error: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return Exit.INVALID
         except Exception as e:  # a debugging tool must never show a traceback
             print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-            return EXIT_FAILED
+            return Exit.FAILED
     run.__doc__ = fn.__doc__
     return run
 
@@ -163,7 +164,7 @@ def run_holes(args) -> int:
             print(f"  hole {d['id']}: u={d['u']:.2f} v={d['v']:.2f}")
         if out["rms_px"] is not None:
             print(f"  rms {out['rms_px']:.3f} px, {out['mm_per_px']} mm/px, rotation {reg.rotation_deg:.2f} deg")
-    return EXIT_OK if reg.status == "ok" else EXIT_FAILED
+    return Exit.OK if reg.status == "ok" else Exit.FAILED
 
 
 def station_json(est) -> dict:
@@ -210,7 +211,7 @@ def run_station(args) -> int:
         if est.status == "ok":
             print(f"  {est.label} box {out['box']}, tilt {est.tilt_deg:.4f} deg, edge y {est.edge_y_px:.2f} px "
                   f"({out['edge_points']} edge points)")
-    return EXIT_OK if est.status == "ok" else EXIT_FAILED
+    return Exit.OK if est.status == "ok" else Exit.FAILED
 
 
 def _write(path: str, img: np.ndarray) -> None:

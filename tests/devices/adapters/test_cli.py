@@ -7,10 +7,10 @@ import socket
 from pathlib import Path
 
 import yaml
+
 from screwdrive.executive.cli.cell import doctor as doctor_cli
 from screwdrive.executive.cli.cell import emulate as emulate_cli
 from screwdrive.executive.cli.cell import station as station_cli
-
 from tests.support.emulators_proc import emulators
 from tests.support.paths import REPO
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from screwdrive.devices.adapters.kolver import DEFAULT_LINE_FORMAT, LineParser, make_kolver_io, make_kolver_serial
 from screwdrive.devices.emulators.kolver import KolverEmulator
 from screwdrive.devices.interfaces import DeviceError
-
 from tests.support.waiting import wait_job, wait_until
 
 

@@ -7,10 +7,10 @@ import time
 
 import numpy as np
 import pytest
+
 from screwdrive.devices.adapters.mir import auth_header, make_mir_rest
 from screwdrive.devices.emulators.mir import MirEmulator
 from screwdrive.devices.interfaces import DeviceError
-
 from tests.support.waiting import wait_job, wait_until
 
 

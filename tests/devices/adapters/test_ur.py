@@ -9,6 +9,7 @@ import rtde_control
 import rtde_io
 import rtde_receive
 from scipy.spatial.transform import Rotation
+
 from screwdrive.devices.adapters.ur import (
     RtdeFactories,
     UrArm,
@@ -19,7 +20,6 @@ from screwdrive.devices.adapters.ur import (
 )
 from screwdrive.devices.emulators.dashboard import DashboardEmulator
 from screwdrive.devices.interfaces import DeviceError
-
 from tests.support.rtde_spec import strict_autospec
 from tests.support.waiting import wait_job, wait_until
 

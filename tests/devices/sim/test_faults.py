@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from screwdrive.devices.interfaces import DeviceError
 
+from screwdrive.devices.interfaces import DeviceError
 from tests.support.sim import arrive, flange_over_hole, make_cell, run
 
 
@@ -14,7 +14,7 @@ def test_base_safety_stop_pauses_base_and_arm_then_resumes():
 faults:
   - {kind: base_safety_stop, at: {time: 5.0}, clear_after_s: 10.0}
 """)
-    w = cell.world
+    w = cell.probe.world
     nav = cell.base.navigate("ws1")
     target = cell.arm.flange_pose().copy()
     target[:3, 3] += [0.0, 0.0, -0.2]
@@ -63,11 +63,11 @@ faults:
   - {kind: base_safety_stop, at: {phase: docking, delay_s: 1.0}, clear_after_s: 4.0}
 """)
     run(clock, cell.base.navigate("ws1"))
-    assert cell.world.stats.stop_times == []
+    assert cell.probe.world.stats.stop_times == []
     t_dock = clock.now()
     job = cell.base.dock("ws1")
     clock.advance(2.0)
-    assert cell.base.state().safety_stop and cell.world.stats.stop_times == [t_dock + 1.0]
+    assert cell.base.state().safety_stop and cell.probe.world.stats.stop_times == [t_dock + 1.0]
     assert run(clock, job).status == "succeeded"
 
 
@@ -85,7 +85,7 @@ faults:
     assert cell.arm.safety().protective_stop and not cell.arm.is_moving()
     again = cell.arm.move_l(target, 0.05, 1.0)
     assert again.poll().code == "PROTECTIVE_STOP"
-    assert cell.world.stats.motion_commands_during_stop == 1
+    assert cell.probe.world.stats.motion_commands_during_stop == 1
     assert not cell.arm.unlock_protective_stop()  # cause still present
     clock.advance(3.0)
     assert cell.arm.safety().protective_stop  # latched until unlocked
@@ -157,9 +157,9 @@ faults:
     run(clock, cell.arm.move_l(flange_over_hole(cell, "3"), 0.1, 1.0))
     codes = [run(clock, cell.screwdriver.start()).code for _ in range(3)]
     assert codes == ["TORQUE_LOW", "TORQUE_LOW", None]
-    seqs = [a.ok for a in cell.world.attempts]
+    seqs = [a.ok for a in cell.probe.world.attempts]
     assert seqs == [False, False, True] and cell.screwdriver.last_result().seq == 3
-    assert cell.world.stats.double_screws == 0
+    assert cell.probe.world.stats.double_screws == 0
 
 
 def test_glare_and_extra_blob_reach_the_arm_image():

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from screwdrive.devices.cell import load_cell, read_cell_file, register_device_type
 from screwdrive.devices.clock import VirtualClock
 from screwdrive.devices.sim.noise import Spread, Value, load_noise_profile
 from screwdrive.devices.sim.scenario import load_scenario, loads_scenario
 from screwdrive.spec.schema import SpecError
 from screwdrive.trees import trees_root
-
 from tests.support.sim import arrive, flange_over_hole, make_cell, run
 
 
@@ -42,7 +42,7 @@ def test_noise_override_errors_point_into_the_scenario():
 def test_shipped_scenarios_load_and_build(path: Path):
     sc = load_scenario(path)
     cell = load_cell(None, VirtualClock(), seed=1, scenario=sc)
-    assert cell.world is not None and cell.world.scenario.name == sc.name
+    assert cell.probe.world is not None and cell.probe.world.scenario.name == sc.name
 
 
 def test_scenario_errors_have_locations(tmp_path):
@@ -80,7 +80,7 @@ def test_cell_carries_what_behaviours_need():
     assert set(cal.stations) == {"c1", "c2"} and cal.stations["c1"].measures == "roll"
     assert cal.T_B_WS.T.shape == (4, 4) and cal.camera_standoff_m == 0.25
     # at home after a nominal dock the arm camera looks straight down at the part, ~standoff away
-    g = cell.world.geometry
+    g = cell.probe.world.geometry
     T_B_C = cell.arm.flange_pose() @ g.T_F_C
     T_C_P = np.linalg.inv(T_B_C) @ cal.T_B_WS.T @ g.T_WS_P
     assert abs(T_C_P[2, 3] - 0.25) < 0.005 and np.allclose(T_C_P[:3, :3], np.diag([1, -1, -1]), atol=1e-6)
@@ -93,7 +93,7 @@ def _cycle(seed: int, scenario: str):
     st = run(clock, cell.workstation.cameras["c1"].capture()).result.image
     run(clock, cell.arm.move_l(flange_over_hole(cell, "2", true_tool=False), 0.1, 1.0))
     r = run(clock, cell.screwdriver.start()).result
-    w = cell.world
+    w = cell.probe.world
     return w, arm, st, r, cell.base.pose(), cell.arm.flange_pose()
 
 
@@ -109,5 +109,5 @@ def test_same_seed_same_world_images_and_results():
 
 def test_placement_and_docking_overrides():
     cell, _ = make_cell(scenario="placement: {roll_deg: 2.0, x_mm: 1.0}\ndocking: {x_mm: 0, y_mm: 0, yaw_deg: 0}\n")
-    w = cell.world
+    w = cell.probe.world
     assert w.placement["roll_deg"] == 2.0 and w.placement["x_mm"] == 1.0 and w.dock_error == (0.0, 0.0, 0.0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from screwdrive.devices.sim.render import ArmRenderOptions, StationRenderOptions, render_arm_view, render_station_view
 from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import load_part

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from screwdrive.devices.interfaces import (
     Arm,
     Camera,
@@ -15,7 +16,6 @@ from screwdrive.devices.interfaces import (
 )
 from screwdrive.devices.sim.world import planar_pose
 from screwdrive.perception.geometry import compose, invert, make_pose
-
 from tests.support.sim import arrive, flange_over_hole, make_cell, run
 
 
@@ -42,7 +42,7 @@ def test_navigation_takes_tens_of_seconds_and_docking_lands_off_nominal(cell_clo
     s = cell.base.state()
     assert s.mode == "docked" and s.docked_marker == "ws1"
     # final pose = nominal dock composed with the world's docking error
-    err = cell.world.dock_error
+    err = cell.probe.world.dock_error
     expect = compose(planar_pose(12.0, 6.0, 0.0), planar_pose(err[0] / 1000, err[1] / 1000, err[2]))
     np.testing.assert_allclose(cell.base.pose(), expect, atol=1e-12)
     assert run(clock, cell.base.undock()).status == "succeeded" and cell.base.state().mode == "ready"
@@ -104,7 +104,7 @@ def test_arm_stop_halts_and_records(cell_clock):
     clock.advance(5.0)
     assert job.poll().status == "cancelled" and not cell.arm.is_moving()
     np.testing.assert_allclose(cell.arm.flange_pose(), p)
-    assert cell.world.stats.halt_times == [1.0]
+    assert cell.probe.world.stats.halt_times == [1.0]
 
 
 def test_screwing_on_the_true_hole_succeeds_with_a_trace():
@@ -118,15 +118,15 @@ def test_screwing_on_the_true_hole_succeeds_with_a_trace():
     assert st.status == "succeeded" and isinstance(r, TighteningResult) and r.ok and r.code == "OK"
     assert r.program == 3 and 1.0 <= clock.now() - t0 <= 2.1 and len(r.trace) > 50
     assert abs(r.torque_nm - 2.2) < 0.2 and r.angle_deg > 1000
-    assert cell.screwdriver.last_result() == r and "1" in cell.world.screwed
-    a = cell.world.attempts[-1]
+    assert cell.screwdriver.last_result() == r and "1" in cell.probe.world.screwed
+    a = cell.probe.world.attempts[-1]
     assert a.hole == "1" and a.misalignment_mm < a.allowance_mm
 
 
 def test_misaligned_or_lifted_tool_gives_nok():
     cell, clock = make_cell(seed=2)
     arrive(cell, clock)
-    h = cell.world.part.hole("2")
+    h = cell.probe.world.part.hole("2")
     for offset, code in (((h.max_misalignment_mm + 0.3, 0, 0), "CROSS_THREAD"), ((0, 0, -5.0), "NO_ENGAGE"),
                          ((20.0, 0, 0), "NO_ENGAGE")):
         run(clock, cell.arm.move_l(flange_over_hole(cell, "2", offset), 0.1, 1.0))
@@ -135,11 +135,11 @@ def test_misaligned_or_lifted_tool_gives_nok():
     # tilt beyond the allowance through the engagement length
     T = flange_over_hole(cell, "2")
     tilt = make_pose(np.array([[1, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]]))
-    tilted = compose(T, cell.world.T_F_TCP, tilt, invert(cell.world.T_F_TCP))  # tilt about the tip
+    tilted = compose(T, cell.probe.world.T_F_TCP, tilt, invert(cell.probe.world.T_F_TCP))  # tilt about the tip
     run(clock, cell.arm.move_l(tilted, 0.1, 1.0))
     st = run(clock, cell.screwdriver.start())
     assert st.code == "ANGLE_MAX"
-    assert "2" not in cell.world.screwed and cell.world.stats.double_screws == 0
+    assert "2" not in cell.probe.world.screwed and cell.probe.world.stats.double_screws == 0
 
 
 def test_double_screwing_is_recorded_never_silent():
@@ -149,8 +149,8 @@ def test_double_screwing_is_recorded_never_silent():
     assert run(clock, cell.screwdriver.start()).status == "succeeded"
     st = run(clock, cell.screwdriver.start())
     assert st.status == "failed" and st.code == "ANGLE_MIN"
-    assert cell.world.stats.double_screws == 1
-    assert any(e.kind == "double_screw" for e in cell.world.events)
+    assert cell.probe.world.stats.double_screws == 1
+    assert any(e.kind == "double_screw" for e in cell.probe.world.events)
 
 
 def test_abort_and_busy(cell_clock):
@@ -164,7 +164,7 @@ def test_abort_and_busy(cell_clock):
     # and the screw is not seated: driving it again is no double screw.
     result = cell.screwdriver.last_result()
     assert result is not None and not result.ok and result.code == "ABORTED" and result.seq == 1
-    assert result.time_s == pytest.approx(0.3) and not cell.world.screwed
+    assert result.time_s == pytest.approx(0.3) and not cell.probe.world.screwed
 
 
 def test_cameras_capture_frames_with_truth():

@@ -7,10 +7,12 @@ import socket
 import struct
 
 import pytest
+
 from screwdrive.devices.emulators.station import EmulatedStationHardware
 from screwdrive.devices.interfaces import DeviceError
-from screwdrive.devices.station.link import StationServer, make_station_tcp, recv_frame, send_frame
-
+from screwdrive.devices.station.client import make_station_tcp
+from screwdrive.devices.station.protocol import recv_frame, send_frame
+from screwdrive.devices.station.server import StationServer
 from tests.support.waiting import wait_job, wait_until
 
 

@@ -12,7 +12,9 @@ import time
 
 import py_trees
 from py_trees.common import Status
+
 from screwdrive.devices.clock import VirtualClock, WallClock
+from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.run.runner import Runner
 
 
@@ -42,7 +44,7 @@ def test_virtual_clock_advances_one_period_per_tick():
 def test_time_limit_halts_running_behaviours():
     leaf = Recorder()
     result = Runner(py_trees.trees.BehaviourTree(leaf), VirtualClock(), rate_hz=20, max_time_s=2.0).run()
-    assert result.outcome == "time_limit" and result.exit_code == 1
+    assert result.outcome == "time_limit" and Exit.for_run(result) == 1
     assert result.time_s <= 2.0 + 1e-9 and result.ticks == 41  # ticks at 0, 0.05, ..., 2.0
     assert Status.INVALID in leaf.terminated
 
@@ -52,7 +54,7 @@ def test_stop_request_halts_and_reports_the_signal():
     runner = Runner(py_trees.trees.BehaviourTree(leaf), VirtualClock(), rate_hz=20)
     runner.post_tick.append(lambda tree: runner.stop.request("SIGTERM") if tree.count >= 3 else None)
     result = runner.run()
-    assert result.outcome == "interrupted" and result.exit_code == 128 + signal.SIGTERM
+    assert result.outcome == "interrupted" and Exit.for_run(result) == 128 + signal.SIGTERM
     assert leaf.terminated == [Status.INVALID]
 
 

@@ -6,7 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from screwdrive.executive.cli.studies import campaign as campaign_cli
+
+from screwdrive.executive.cli.main import main as cli_main
 from screwdrive.executive.studies import calibrate as campaign_calibrate
 from screwdrive.executive.studies import campaign
 from screwdrive.perception.geometry import pose_from_euler
@@ -72,7 +73,7 @@ def test_calibrate_angle_recovers_offset(tmp_path):
     csv = tmp_path / "a.csv"
     csv.write_text("camera,alpha_ws_deg,alpha_cam_deg\n" + "".join(f"c1,{a},{a - 0.25}\n" for a in ws))
     cell = tmp_path / "cell.yaml"
-    assert campaign_cli.main(["calibrate", "angle", str(csv), "--write-cell", str(cell)]) == 0
+    assert cli_main(["calibrate", "angle", str(csv), "--write-cell", str(cell)]) == 0
     from screwdrive.devices.cell import read_cell_file
 
     assert read_cell_file(cell).calibration.stations["c1"].delta_cal_deg == pytest.approx(0.25)
@@ -97,15 +98,15 @@ def test_calibrate_tcp_recovers_known_transform(tmp_path):
 
 
 def test_bad_input_exits_2(tmp_path):
-    assert campaign_cli.main(["campaign", str(tmp_path / "nope.yaml"), "--out", str(tmp_path)]) == 2
-    assert campaign_cli.main(["capability", TREE, "--screws", "M7", "--out", str(tmp_path)]) == 2
+    assert cli_main(["campaign", str(tmp_path / "nope.yaml"), "--out", str(tmp_path)]) == 2
+    assert cli_main(["capability", TREE, "--screws", "M7", "--out", str(tmp_path)]) == 2
     (tmp_path / "x.csv").write_text("a,b\n1,2\n")
-    assert campaign_cli.main(["calibrate", "tcp", str(tmp_path / "x.csv")]) == 2
+    assert cli_main(["calibrate", "tcp", str(tmp_path / "x.csv")]) == 2
 
 
 def test_small_campaign_two_jobs_writes_the_report(tmp_path):
     out = tmp_path / "c"
-    assert campaign_cli.main(["campaign", TREE, "--cycles", "4", "--jobs", "2", "--out", str(out), "--quiet"]) == 0
+    assert cli_main(["campaign", TREE, "--cycles", "4", "--jobs", "2", "--out", str(out), "--quiet"]) == 0
     rep = json.loads((out / "report.json").read_text())
     for k in ("cycles", "insertions", "successes", "per_hole", "tilt_error_deg", "iou", "cycle_time_s"):
         assert k in rep
@@ -114,6 +115,6 @@ def test_small_campaign_two_jobs_writes_the_report(tmp_path):
     assert all(h["accuracy_mm"] is not None and h["repeatability_mm"] is not None for h in rep["per_hole"])
     assert set(rep["tilt_error_deg"]) == {"x", "y"} and set(rep["iou"]) == {"c1", "c2"}
     assert (out / "report.md").exists() and (out / "fig8_repeatability.png").exists()
-    assert campaign_cli.main(["capability", TREE, "--from-campaign", str(out), "--out", str(tmp_path / "k")]) == 0
+    assert cli_main(["capability", TREE, "--from-campaign", str(out), "--out", str(tmp_path / "k")]) == 0
     cap = json.loads((tmp_path / "k" / "capability.json").read_text())
     assert len(cap["rows"]) == 15

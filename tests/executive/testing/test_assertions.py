@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from screwdrive.devices.sim.scenario import Expectation, loads_scenario
 from screwdrive.executive.run.runner import RunResult
 from screwdrive.executive.testing import assertions as sd

@@ -5,7 +5,8 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from screwdrive.executive.cli.trees import test as matrix_cli
+from screwdrive.executive.cli.main import main as cli_main
+from screwdrive.executive.testing import matrix
 from screwdrive.trees import trees_root
 
 HERE = Path(__file__).parent
@@ -14,7 +15,7 @@ SCENARIOS = trees_root() / "scenarios"
 
 def test_a_small_matrix_passes_on_two_jobs(tmp_path, capsys):
     junit = tmp_path / "junit.xml"
-    code = matrix_cli.main(["assembly_object_1", "--scenarios", str(SCENARIOS / "nok_hole_fails.yaml"),
+    code = cli_main(["test", "assembly_object_1", "--scenarios", str(SCENARIOS / "nok_hole_fails.yaml"),
                             "--scenarios", str(SCENARIOS / "base_stop_docking.yaml"), "--seeds", "1-2",
                             "--jobs", "2", "--junit", str(junit)])
     out, err = capsys.readouterr()
@@ -29,7 +30,7 @@ def test_a_small_matrix_passes_on_two_jobs(tmp_path, capsys):
 
 def test_a_tree_without_the_screw_retry_fails_with_a_readable_reason(tmp_path, capsys):
     junit = tmp_path / "j.xml"
-    code = matrix_cli.main([str(HERE / "data" / "no_screw_retry.yaml"), "--scenarios",
+    code = cli_main(["test", str(HERE / "data" / "no_screw_retry.yaml"), "--scenarios",
                             str(SCENARIOS / "nok_retry.yaml"), "--seeds", "0", "--junit", str(junit), "-q"])
     out, _ = capsys.readouterr()
     assert code == 1
@@ -42,18 +43,18 @@ def test_a_tree_without_the_screw_retry_fails_with_a_readable_reason(tmp_path, c
 def test_bad_input_is_reported_before_any_run(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: bad\nfaults:\n  - {kind: nok, hole: '3', attempts: 0}\nexpect: {status: fine}\n")
-    assert matrix_cli.main(["assembly_object_1", "--scenarios", str(bad)]) == 2
+    assert cli_main(["test", "assembly_object_1", "--scenarios", str(bad)]) == 2
     err = capsys.readouterr().err
     assert f"{bad}:3:5: scenario.faults[0]: nok attempts must be >= 1" in err
     assert f"{bad}:4:18: scenario.expect.status: expected one of success, failure, time_limit" in err
-    assert matrix_cli.main(["assembly_object_1", "--seeds", "3-1"]) == 2
+    assert cli_main(["test", "assembly_object_1", "--seeds", "3-1"]) == 2
     assert "bad seed range" in capsys.readouterr().err
-    assert matrix_cli.main(["assembly_object_1", "--scenarios", str(tmp_path / "nowhere")]) == 2
+    assert cli_main(["test", "assembly_object_1", "--scenarios", str(tmp_path / "nowhere")]) == 2
     assert "no such scenario file or folder" in capsys.readouterr().err
 
 
 def test_every_shipped_scenario_loads_with_its_expectation():
-    files = matrix_cli.scenario_files([str(SCENARIOS)])
+    files = matrix.scenario_files([str(SCENARIOS)])
     assert len(files) >= 14
     from screwdrive.devices.sim.scenario import load_scenario
 

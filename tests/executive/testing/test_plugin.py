@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 from screwdrive.executive.testing.harness import Screwdrive
-
 from tests.support.paths import EXAMPLES
 
 

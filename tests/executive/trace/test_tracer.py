@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import subprocess
 from pathlib import Path
-from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import py_trees
 import pytest
+
 from screwdrive.executive.run.runner import Runner
 from screwdrive.executive.trace.layout import draw_layout, layout
 from screwdrive.executive.trace.tracer import STATUS_COLOURS, Tracer, TraceSink
-
 from tests.support import trace_fakes as fakes
 from tests.support.rrd import cli_env, read_rrd, rerun_cli, rows_with
 
@@ -22,10 +21,9 @@ def run_traced(tmp_path: Path, fail: bool = False, cell: bool = True, **sink):
     py_trees.blackboard.Blackboard.clear()
     clock = fakes.Clock()
     tree = fakes.synthetic_tree(clock, fail=fail)
-    ctx = SimpleNamespace(cell=fakes.Cell(clock) if cell else None, part=None)
     rrd = tmp_path / "t.rrd"
-    tracer = Tracer(tree, clock, ctx, TraceSink(rrd=rrd, **sink))
-    runner = Runner(tree, clock, rate_hz=20, post_tick=[tracer], max_time_s=10)
+    runner = Runner(tree, clock, rate_hz=20, max_time_s=10)
+    tracer = Tracer(tree, clock, fakes.context(clock, cell), TraceSink(rrd=rrd, **sink))  # subscribes itself
     tree.setup()
     result = runner.run()
     tracer.close()
@@ -63,7 +61,8 @@ def test_text_log_on_changes_only(traced):
     texts = [r["TextLog:text"][0] for r in rows_with(rec, "tree/log", "TextLog:text")]
     assert any("SUCCESS  cell" in t for t in texts)
     assert not any("step 7" in t for t in texts), "a counting feedback message is not logged every tick"
-    assert any(t.startswith("hole h2: NOK") for t in texts)
+    assert any(t.startswith("hole h2: nok (attempts 2, torque_nm 2.1, angle_deg 701, misalignment_mm 0.2, code E12)")
+               for t in texts), texts
 
 
 def test_failures_are_warnings_and_errors_with_the_node_path(tmp_path):
@@ -85,9 +84,8 @@ def test_images_only_at_the_captures_with_overlays(traced):
         img = cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_GRAYSCALE)
         assert img.shape == (240, 320) and len(blob) < 60_000
     assert rows_with(rec, "cameras/c1/box", "Boxes2D:half_sizes")
-    assert rows_with(rec, "cameras/c1/box", "Boxes2D:labels")[0]["Boxes2D:labels"] == ["assembly_object_1 0.93"]
-    assert rows_with(rec, "cameras/c1/mask", "LineStrips2D:strips")
     assert len(rows_with(rec, "cameras/c1/edge_points", "Points2D:positions")[0]["Points2D:positions"]) == 20
+    assert rows_with(rec, "cameras/c1/truth/edge", "LineStrips2D:strips")
     line = rows_with(rec, "cameras/c1/line", "LineStrips2D:strips")[0]["LineStrips2D:strips"][0]
     assert line[0] == pytest.approx([80.0, 60.8]) and line[1] == pytest.approx([240.0, 62.4])
     assert len(rows_with(rec, "cameras/arm/detections", "Ellipses2D:centers")[0]["Ellipses2D:centers"]) == 3
@@ -103,9 +101,11 @@ def test_final_per_hole_results(traced):
     *_, rec, _ = traced
     for i, h in enumerate(fakes.HOLES):
         row = rec[f"holes/results/{h}"][-1]
-        assert row["result"] == ["OK" if i != 1 else "NOK"]
+        assert row["result"] == ["ok" if i != 1 else "nok"]
         assert row["attempts"] == [1 if i != 1 else 2]
-        assert row["torque"] == [pytest.approx(2.0 + 0.1 * i)]
+        assert row["torque_nm"] == [pytest.approx(2.0 + 0.1 * i)]
+        assert row["angle_deg"] == [pytest.approx(700.0 + i)]
+        assert rows_with(rec, f"plots/holes/torque_nm/{h}", "Scalars:scalars")
         assert rows_with(rec, f"plots/holes/misalignment_mm/{h}", "Scalars:scalars")
         assert len(rows_with(rec, f"holes/traces/{h}", "LineStrips2D:strips")[0]["LineStrips2D:strips"][0]) == 50
         assert rows_with(rec, f"world/base/arm/holes/attained/{h}", "Points3D:positions")
@@ -117,7 +117,7 @@ def test_world_poses_on_change_and_truth_apart(traced):
     base = rows_with(rec, "world/base", "Transform3D:translation")
     assert 1 < len(base) < result.ticks  # moves for a second, then logged no more
     for path in ("world/base/arm", "world/base/arm/flange", "world/base/arm/flange/camera",
-                 "world/base/arm/flange/tcp", "world/truth/part"):
+                 "world/base/arm/flange/tcp", "world/base/arm/station", "world/truth/P", "world/base/arm/part"):
         assert len(rows_with(rec, path, "Transform3D:translation")) == 1, path
 
 
@@ -183,11 +183,68 @@ def test_duplicate_sibling_names_get_distinct_ids():
     assert [n.id for n in layout(root)] == ["s", "s/x", "s/x#2"]
 
 
-def test_disabled_stream_costs_nothing(tmp_path):
+def test_closed_tracer_logs_nothing(tmp_path):
     clock = fakes.Clock()
     tree = fakes.synthetic_tree(clock)
     tracer = Tracer(tree, clock, None, TraceSink(rrd=tmp_path / "x.rrd"))
-    tracer.rec.set_enabled = None  # not used; just make sure close() then ticks do nothing
     tracer.close()
-    tracer(tree)
+    tree.tick()
     assert tracer.ticks == 0
+
+
+def test_tracer_subscribes_once(tmp_path):
+    """A tracer subscribes itself to the tree's observer; subscribing again logs each tick once."""
+    py_trees.blackboard.Blackboard.clear()
+    clock = fakes.Clock()
+    tree = fakes.synthetic_tree(clock)
+    runner = Runner(tree, clock, rate_hz=20, max_time_s=0.5)
+    tracer = Tracer(tree, clock, None, TraceSink(rrd=tmp_path / "x.rrd"))
+    runner.subscribe(tracer)  # already subscribed: no second subscription
+    result = runner.run()
+    tracer.close()
+    assert runner.observer.subscribers.count(tracer) == 1
+    assert tracer.ticks == result.ticks
+    rows = [r for r in rows_with(read_rrd(tmp_path / "x.rrd"), "tree/graph", "GraphNodes:colors")
+            if r.get("GraphNodes:positions") is None]
+    assert [r["tick"] for r in rows] == list(range(1, result.ticks + 1))
+
+
+def test_station_overlays_come_from_the_real_estimate(traced):
+    """Mask and score live on ``StationEstimate.detection``: one mask outline per capture, and the
+    box label carries the detector's score (a tracer looking for ``est.mask``/``est.score`` logs neither)."""
+    *_, rec, _ = traced
+    for cam, ticks in fakes.CAPTURE_TICKS.items():
+        if cam == "arm":
+            continue
+        masks = rows_with(rec, f"cameras/{cam}/mask", "LineStrips2D:strips")
+        captures = rows_with(rec, f"cameras/{cam}/capture", "seq")
+        assert len(masks) == len(captures) == len(ticks), cam
+        assert [r["tick"] for r in masks] == [t + 1 for t in ticks], cam  # the estimate follows its capture
+        outline = np.asarray(masks[0]["LineStrips2D:strips"][0])
+        assert outline[:, 0].min() == 80 and outline[:, 0].max() == 239, cam  # the mask's columns 80..239
+        labels = rows_with(rec, f"cameras/{cam}/box", "Boxes2D:labels")
+        assert [r["Boxes2D:labels"] for r in labels] == [[f"assembly_object_1 {fakes.SCORES[cam]:.2f}"]] * len(ticks)
+        assert len(rows_with(rec, f"plots/station/tilt_deg/{cam}", "Scalars:scalars")) == len(ticks)
+
+
+def test_a_value_of_the_wrong_type_is_reported_not_silently_skipped(tmp_path, capsys):
+    """A look-alike of a result type (other field names) is a warning naming the key, not an empty trace."""
+    from dataclasses import dataclass
+
+    from screwdrive.behaviours import keys
+
+    @dataclass
+    class LookAlike:  # the fields an old fake used: no ``detection``
+        box: tuple
+        mask: np.ndarray
+        score: float
+
+    py_trees.blackboard.Blackboard.clear()
+    clock = fakes.Clock()
+    tree = py_trees.trees.BehaviourTree(py_trees.behaviours.Running("idle"))
+    tracer = Tracer(tree, clock, None, TraceSink(rrd=tmp_path / "x.rrd"))
+    py_trees.blackboard.Blackboard.set(keys.STATION_ESTIMATES, {"c1": LookAlike((0, 0, 9, 9), np.ones((9, 9)), 0.9)})
+    tree.tick()
+    tracer.close()
+    assert f"blackboard {keys.STATION_ESTIMATES}" in tracer._warned
+    assert "could not log blackboard /station/estimates" in capsys.readouterr().err

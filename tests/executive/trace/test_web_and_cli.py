@@ -10,8 +10,8 @@ import time
 import urllib.request
 
 import pytest
-from screwdrive.executive.trace.tracer import _free_port
 
+from screwdrive.executive.trace.tracer import _free_port
 from tests.support.paths import REPO
 from tests.support.rrd import cli_env, read_rrd, rerun_cli, rows_with
 

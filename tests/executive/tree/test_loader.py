@@ -8,6 +8,7 @@ from pathlib import Path
 
 import py_trees
 import pytest
+
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.devices.clock import VirtualClock
 from screwdrive.executive.tree.loader import build_tree, load_variant, parse_override

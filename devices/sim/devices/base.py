@@ -1,0 +1,168 @@
+"""The simulated MiR100: navigation to named goals, docking to a marker, scanner safety stops."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from screwdrive.devices.interfaces import BaseState, DeviceError, DoneJob, Job, JobState, failed_job
+from screwdrive.devices.sim.devices.job import LINK_DOWN, SimJob, cut_motion, halt
+from screwdrive.devices.sim.world import SimWorld, planar_pose
+from screwdrive.perception.geometry import compose
+
+
+class SimMobileBase:
+    """A MiR100 on the twin: navigation, docking to a marker, scanner safety stops."""
+
+    name = "base"
+
+    def __init__(self, world: SimWorld):
+        self.world = world
+        g = world.geometry
+        self._pose = planar_pose(*g.start_pose)
+        self._at_goal: str | None = None
+        self._docked: str | None = None
+        self._job: SimJob | None = None
+        self._motion: dict | None = None  # the running motion (kind, t0, T, from, to, target)
+
+    def _check(self) -> None:
+        if self.world.dropped(self.name, self.world.clock.now()):
+            raise DeviceError(self.name, LINK_DOWN, "MiR REST API not answering")
+
+    def _motion_state(self, t: float) -> tuple[np.ndarray, float, str | None]:
+        """(pose, progress, failure code) of the running motion at t."""
+        m = self._motion
+        t_drop = self.world.drop_start(self.name, m["t0"], t)
+        t_eval = min(t, t_drop) if t_drop is not None else t
+        moving = (t_eval - m["t0"]) - self.world.halted_time(m["t0"], t_eval)
+        s = 1.0 if m["T"] <= 0 else min(max(moving / m["T"], 0.0), 1.0)
+        a, b = m["from"], m["to"]
+        xy = (1 - s) * a[:2] + s * b[:2]
+        dyaw = (b[2] - a[2] + 180.0) % 360.0 - 180.0
+        pose = planar_pose(xy[0], xy[1], a[2] + s * dyaw) if s < 1.0 else m["target"]
+        return pose, s, (LINK_DOWN if t_drop is not None else None)
+
+    def _start(self, kind: str, target: np.ndarray, T: float, goal: str | None, marker: str | None) -> Job:
+        t = self.world.clock.now()
+        self._settle(t)
+        self.world.motion_command(self.name, kind, t)
+        T *= self.world.slow_factor(self.name, t)
+        yaw0 = math.degrees(Rotation.from_matrix(self._pose[:3, :3]).as_euler("xyz")[2])
+        yaw1 = math.degrees(Rotation.from_matrix(target[:3, :3]).as_euler("xyz")[2])
+        self._motion = {"kind": kind, "t0": t, "T": T, "target": target, "goal": goal, "marker": marker,
+                        "from": np.array([self._pose[0, 3], self._pose[1, 3], yaw0]),
+                        "to": np.array([target[0, 3], target[1, 3], yaw1])}
+        self._at_goal = None
+        self._docked = None
+        self.world.mark_phase("docking" if kind == "dock" else "navigating", t)
+        motion = self._motion
+
+        def evaluate(now: float) -> JobState:
+            if self._motion is not motion:
+                return JobState("cancelled", 0.0, f"{self.name}: superseded", "SUPERSEDED")
+            pose, s, code = self._motion_state(now)
+            if code:
+                self._finish_motion(pose, None, None)
+                return JobState("failed", s, f"{self.name}: link down during {kind}", code)
+            if s >= 1.0:
+                self._finish_motion(pose, goal, marker)
+                return JobState("succeeded", 1.0, f"{self.name}: {kind} done")
+            msg = "paused: safety field violated" if self.world.base_halted(now) else kind
+            return JobState("running", s, f"{self.name}: {msg}")
+
+        self._job = SimJob(self.world, self.name, evaluate, on_cancel=self._halt_at)
+        return self._job
+
+    def _finish_motion(self, pose: np.ndarray, goal: str | None, marker: str | None) -> None:
+        self._pose = pose
+        self._at_goal, self._docked = goal, marker
+        self._motion = None
+
+    def _halt_at(self, t: float) -> None:
+        if self._motion is not None:
+            pose, _, _ = self._motion_state(t)
+            self._finish_motion(pose, None, None)
+
+    def _settle(self, t: float) -> None:
+        """Bring the running job's effect on the pose up to date (a newer command supersedes it)."""
+        cut_motion(self, t, "superseded", "SUPERSEDED")
+
+    def navigate(self, goal: str) -> Job:
+        t = self.world.clock.now()
+        if self.world.dropped(self.name, t):
+            return failed_job(self.name, LINK_DOWN, "link down, navigate refused")
+        if goal not in self.world.geometry.goals:
+            return failed_job(self.name, "UNKNOWN_GOAL", f"no goal named {goal!r}")
+        target = planar_pose(*self.world.geometry.goals[goal])
+        dist = float(np.linalg.norm(target[:2, 3] - self._pose[:2, 3]))
+        bm = self.world.profile.base
+        T = bm.nav_overhead_s.value + dist / bm.nav_speed_m_s.value if dist > 1e-6 else 0.5
+        return self._start("navigate", target, T, goal, None)
+
+    def dock(self, marker: str) -> Job:
+        t = self.world.clock.now()
+        if self.world.dropped(self.name, t):
+            return failed_job(self.name, LINK_DOWN, "link down, dock refused")
+        markers = self.world.geometry.markers
+        if marker not in markers:
+            return failed_job(self.name, "UNKNOWN_MARKER", f"no marker named {marker!r}")
+        self._settle(t)
+        nominal = planar_pose(*markers[marker].dock_pose)
+        if np.linalg.norm(nominal[:2, 3] - self._pose[:2, 3]) > 2.0:
+            return failed_job(self.name, "MARKER_NOT_FOUND", f"marker {marker!r} not in view (> 2 m away)")
+        first = not any(e.kind == "docked" for e in self.world.events)
+        err = self.world.dock_error if first else self.world.draw_dock_error()
+        target = self.world.docked_pose(marker, err)
+        T = float(self.world.profile.base.docking_s.draw(self.world.rng["docking"]))
+        job = self._start("dock", target, max(T, 1.0), None, marker)
+        self.world.log("docked", self.name, f"dock to {marker}", error=err)
+        return job
+
+    def undock(self) -> Job:
+        t = self.world.clock.now()
+        if self.world.dropped(self.name, t):
+            return failed_job(self.name, LINK_DOWN, "link down, undock refused")
+        self._settle(t)
+        if self._docked is None:
+            return DoneJob(JobState("succeeded", 1.0, f"{self.name}: not docked"))
+        target = compose(self._pose, planar_pose(-0.4, 0.0, 0.0))  # back off 0.4 m
+        return self._start("undock", target, self.world.profile.base.undock_s.value, None, None)
+
+    def _current_pose(self) -> np.ndarray:
+        """The platform's true pose now, without the link check (world truth for the other sim devices)."""
+        if self._motion is not None:
+            return self._motion_state(self.world.clock.now())[0]
+        return self._pose
+
+    def pose(self) -> np.ndarray:
+        self._check()
+        t = self.world.clock.now()
+        if self._job is not None:
+            self._job.poll()
+        if self._motion is not None:
+            return self._motion_state(t)[0].copy()
+        return self._pose.copy()
+
+    def state(self) -> BaseState:
+        self._check()
+        t = self.world.clock.now()
+        if self._job is not None:
+            self._job.poll()
+        field = any(fs.active(t) for fs in self.world.faults_of("base_safety_stop"))
+        halted = self.world.base_halted(t)
+        if field:
+            mode, msg = "paused", "protective field violated"
+        elif halted:
+            mode, msg = "emergency_stop", "field clear; waiting for operator acknowledgement"
+        elif self._motion is not None:
+            mode, msg = ("docking" if self._motion["kind"] == "dock" else "executing"), self._motion["kind"]
+        elif self._docked is not None:
+            mode, msg = "docked", f"docked at {self._docked}"
+        else:
+            mode, msg = "ready", ""
+        return BaseState(mode, self._at_goal, self._docked, field, msg)
+
+    def stop(self) -> None:
+        halt(self, "stop()")

@@ -1,0 +1,214 @@
+"""The robot side of the workstation link: ``type: station_tcp`` behind
+:class:`screwdrive.devices.interfaces.Workstation`, speaking :mod:`.protocol` to the Pi's server."""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from screwdrive.devices.adapters.worker import ThreadJob, Worker
+from screwdrive.devices.interfaces import DeviceError, Frame, Job
+from screwdrive.devices.station.protocol import (
+    CLOSING_ERRORS,
+    MAX_REPLY,
+    ProtocolError,
+    StationConfigError,
+    decode_image,
+    recv_frame,
+    request,
+    require_token,
+    send_frame,
+)
+from screwdrive.perception.geometry import CameraIntrinsics
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """The cell file's ``options:`` of a ``station_tcp`` workstation."""
+
+    host: str = "192.168.12.30"
+    port: int = 5700
+    token: str = ""
+    token_env: str | None = None  # read the token from this environment variable (keeps it out of files)
+    timeout_s: float = 3.0  # connect and every request
+    capture_timeout_s: float = 10.0
+    status_poll_s: float = 0.5
+    max_reply: int = MAX_REPLY
+    cameras: dict[str, dict] = field(default_factory=dict)  # name -> {intrinsics: {...}} (cell file)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StationConfig:
+        """The options, refusing unknown keys: a misspelt setting would otherwise be silently
+        replaced by its default."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known - {"type"}
+        if unknown:
+            raise StationConfigError(f"station_tcp: unknown setting(s) {', '.join(sorted(unknown))}")
+        kw = {k: v for k, v in d.items() if k in known}
+        if kw.get("token_env") and not kw.get("token"):
+            kw["token"] = os.environ.get(kw["token_env"], "")
+        return cls(**kw)
+
+
+class StationClient:
+    """The workstation as a :class:`screwdrive.devices.interfaces.Workstation` over the framed protocol.
+
+    One connection, opened lazily on a worker and reopened after any error; one request at a time
+    on it. A status poller keeps ``lights_on()``/``gripper_closed()`` answerable without I/O."""
+
+    def __init__(self, name: str, cfg: StationConfig, intrinsics: dict[str, CameraIntrinsics],
+                 clock: Any = None) -> None:
+        require_token(cfg.token, f"{name}: station_tcp needs the shared token (cell file `token:` or `token_env:`)")
+        self.name, self.cfg, self.clock = name, cfg, clock
+        self._worker = Worker(name, threads=3)
+        self._io_lock = threading.Lock()  # one request at a time on the socket
+        self._lock = threading.Lock()
+        self._sock: socket.socket | None = None
+        self._next_id = 1
+        self._status: dict | None = None
+        self._link_error: DeviceError | None = None
+        self.cameras: dict[str, StationCamera] = {n: StationCamera(n, k, self) for n, k in intrinsics.items()}
+        self._stop = threading.Event()
+        self._poller = threading.Thread(target=self._poll_loop, name=f"screwdrive-{name}-status", daemon=True)
+        self._poller.start()
+
+    def _now(self) -> float:
+        return self.clock.now() if self.clock is not None else time.monotonic()
+
+    def request(self, op: str, args: dict | None = None, timeout_s: float | None = None) -> dict:
+        """One request/reply (worker threads only); DeviceError naming the fault otherwise."""
+        where = f"{self.cfg.host}:{self.cfg.port}"
+        with self._io_lock:
+            try:
+                if self._sock is None:
+                    self._sock = socket.create_connection((self.cfg.host, self.cfg.port), timeout=self.cfg.timeout_s)
+                self._sock.settimeout(timeout_s or self.cfg.timeout_s)
+                rid = self._next_id
+                self._next_id += 1
+                send_frame(self._sock, request(rid, self.cfg.token, op, args))
+                reply = recv_frame(self._sock, self.cfg.max_reply)
+            except ConnectionRefusedError:
+                self._drop()
+                raise DeviceError(self.name, "unreachable", f"connection refused at {where}: is `screwdrive station "
+                                                            "serve` running on the Pi?") from None
+            except TimeoutError:
+                self._drop()
+                raise DeviceError(self.name, "timeout", f"no reply from {where} within "
+                                                        f"{timeout_s or self.cfg.timeout_s:g} s ({op})") from None
+            except ProtocolError as exc:
+                self._drop()
+                fault = "timeout" if exc.code == "timeout" else "protocol"
+                raise DeviceError(self.name, fault, f"{op}: {exc.message}") from None
+            except OSError as exc:
+                self._drop()
+                raise DeviceError(self.name, "unreachable", f"network error talking to {where}: {exc}") from None
+            if reply.get("id") not in (rid, None):
+                self._drop()
+                raise DeviceError(self.name, "protocol", f"{op}: reply to request {reply.get('id')}, expected {rid}")
+            if not reply.get("ok") and reply.get("error") in CLOSING_ERRORS:
+                self._drop()  # the server closes after these: never reuse the socket
+        if not reply.get("ok"):
+            err = str(reply.get("error"))
+            fault = "auth" if err == "unauthorized" else err
+            raise DeviceError(self.name, fault, f"{op} refused by the station: {reply.get('message', err)}")
+        return reply.get("result") or {}
+
+    def _drop(self) -> None:
+        if self._sock is not None:
+            try:
+                self._sock.close()
+            finally:
+                self._sock = None
+
+    def _poll_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                st = self.request("status")
+                with self._lock:
+                    self._status, self._link_error = st, None
+            except DeviceError as exc:
+                with self._lock:
+                    self._link_error = exc
+            self._stop.wait(self.cfg.status_poll_s)
+
+    def refresh(self) -> dict:
+        st = self.request("status")
+        with self._lock:
+            self._status, self._link_error = st, None
+        return st
+
+    def _snapshot(self) -> dict:
+        with self._lock:
+            st, err = self._status, self._link_error
+        if err is not None:
+            raise err
+        if st is None:
+            raise DeviceError(self.name, "connecting", f"no status yet from {self.cfg.host}:{self.cfg.port}")
+        return st
+
+    # -- Workstation ---------------------------------------------------------------------------
+    def set_lights(self, on: bool) -> Job:
+        job = ThreadJob(self.name, f"lights {'on' if on else 'off'}", self._worker)
+
+        def work(j: ThreadJob) -> None:
+            res = self.request("set_lights", {"on": bool(on)})
+            with self._lock:
+                if self._status is not None:
+                    self._status = {**self._status, "lights": bool(res.get("lights", on))}
+            j.succeed(f"lights {'on' if res.get('lights', on) else 'off'}")
+
+        return self._worker.run_job(job, work)
+
+    def lights_on(self) -> bool:
+        return bool(self._snapshot().get("lights"))
+
+    def gripper_closed(self) -> bool:
+        return bool(self._snapshot().get("gripper_closed"))
+
+    def capture_frame(self, camera: str, job: ThreadJob, seq: int) -> Frame:
+        res = self.request("capture", {"camera": camera}, timeout_s=self.cfg.capture_timeout_s)
+        try:
+            image = decode_image(res["data"])
+        except (KeyError, ValueError, TypeError) as exc:
+            raise DeviceError(self.name, "protocol", f"capture {camera}: image unreadable: {exc}") from None
+        cam = self.cameras[camera]
+        return Frame(camera, image, self._now(), cam.intrinsics, seq)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._worker.close()
+        with self._io_lock:
+            self._drop()
+
+
+class StationCamera:
+    """One station camera seen through the workstation link."""
+
+    def __init__(self, name: str, intrinsics: CameraIntrinsics, client: StationClient) -> None:
+        self.name, self.intrinsics, self._client = name, intrinsics, client
+        self._seq = 0
+
+    def capture(self) -> Job:
+        self._seq += 1
+        seq = self._seq
+        job = ThreadJob(self._client.name, f"capture {self.name}", self._client._worker)
+
+        def work(j: ThreadJob) -> None:
+            frame = self._client.capture_frame(self.name, j, seq)
+            j.succeed(f"captured {self.name} ({frame.image.shape[1]}x{frame.image.shape[0]})", frame)
+
+        return self._client._worker.run_job(job, work)
+
+
+def make_station_tcp(name: str, config: dict, clock: Any = None,
+                     intrinsics: dict[str, CameraIntrinsics] | None = None) -> StationClient:
+    """Cell-file factory for ``type: station_tcp``. Camera intrinsics come from the cell file's
+    ``calibration.stations`` (pass them as ``intrinsics``) or from the options' ``cameras``."""
+    cfg = StationConfig.from_dict(config)
+    if intrinsics is None:
+        intrinsics = {n: CameraIntrinsics(**c["intrinsics"]) for n, c in cfg.cameras.items()}
+    return StationClient(name, cfg, intrinsics, clock)

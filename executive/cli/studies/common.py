@@ -1,0 +1,29 @@
+"""What the study commands share: resolving the tree argument and reporting bad input."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from screwdrive.executive.cli.exit import Exit
+from screwdrive.spec.errors import UserError
+
+#: Errors a study reports as bad input (exit 2): files, values, paths. Anything else is internal.
+INPUT_ERRORS = (UserError, OSError, ValueError)
+
+
+def fail(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return Exit.INVALID
+
+
+def resolve_tree(args: argparse.Namespace) -> str | None:
+    """Resolve ``args.tree`` like `screwdrive run` does (a path or a shipped tree's name); the
+    problem, if any, as a message."""
+    from screwdrive.executive.run.session import resolve_tree_path
+
+    args.tree = str(resolve_tree_path(args.tree))
+    if not Path(args.tree).is_file():
+        return f"no tree file {args.tree!r}"
+    return None

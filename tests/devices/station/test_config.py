@@ -1,0 +1,45 @@
+"""Workstation settings on both ends: mistakes are user errors that say what to fix."""
+
+from __future__ import annotations
+
+import pytest
+
+from screwdrive.devices.emulators.station import EmulatedStationHardware
+from screwdrive.devices.station.client import make_station_tcp
+from screwdrive.devices.station.protocol import StationConfigError
+from screwdrive.devices.station.server import StationServer, StationServiceConfig
+from screwdrive.spec.errors import UserError
+
+
+def test_client_refuses_unknown_settings_and_a_missing_token():
+    with pytest.raises(StationConfigError, match="unknown setting.*tokn"):
+        make_station_tcp("workstation", {"tokn": "x"}, intrinsics={})
+    with pytest.raises(StationConfigError, match="shared token"):
+        make_station_tcp("workstation", {"port": 5700}, intrinsics={})
+    assert issubclass(StationConfigError, UserError) and issubclass(StationConfigError, ValueError)
+
+
+def test_server_needs_a_token():
+    with pytest.raises(StationConfigError, match="non-empty shared token"):
+        StationServer(EmulatedStationHardware(), "")
+
+
+def test_service_config_reads_station_yaml(monkeypatch):
+    monkeypatch.setenv("PI_TOKEN", "from-env")
+    cfg = StationServiceConfig.from_dict({"token_env": "PI_TOKEN", "port": "5701", "lights_pin": "GPIO17",
+                                          "emulated": True, "future_key": 1})
+    assert (cfg.token, cfg.port, cfg.host, cfg.lights_pin, cfg.emulated) == ("from-env", 5701, "0.0.0.0",
+                                                                             "GPIO17", True)
+
+
+@pytest.mark.parametrize(("raw", "words"), [
+    ({"port": 1}, "no shared token"),
+    ({"token": "a", "port": "seven"}, "`port: 'seven'`"),
+    ({"token": "a", "cameras": [1]}, "`cameras: [1]`"),
+    (["token"], "expected a mapping"),
+])
+def test_service_config_errors_name_the_setting(raw, words, monkeypatch):
+    monkeypatch.delenv("SCREWDRIVE_STATION_TOKEN", raising=False)
+    with pytest.raises(StationConfigError) as info:
+        StationServiceConfig.from_dict(raw)
+    assert words in str(info.value)

@@ -1,0 +1,62 @@
+"""The command's exit statuses, mapped once in ``main`` for every command."""
+
+from __future__ import annotations
+
+import pytest
+
+from screwdrive.executive.cli import main as cli
+from screwdrive.executive.cli.exit import Exit
+from screwdrive.executive.cli.vision import label
+from screwdrive.spec.errors import UserError
+
+
+def test_exit_statuses_are_distinct_and_documented() -> None:
+    assert [int(e) for e in Exit] == [0, 1, 2, 70]
+    assert Exit.for_signal(2) == 130 and Exit.for_signal(15) == 143
+    assert "70 internal error" in cli.build_parser().epilog
+
+
+def test_ctrl_c_in_label_exits_130_not_bad_input(monkeypatch, tmp_path, capsys) -> None:
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(label, "_run", interrupted)
+    assert cli.main(["label", str(tmp_path), "--out", str(tmp_path / "d")]) == 130
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_a_user_error_anywhere_is_one_line_and_status_2(monkeypatch, capsys) -> None:
+    def bad(args):
+        raise UserError("cells/x.yaml:3:7: port: expected 1-65535, got 99999")
+
+    parser = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), "validate", bad))
+    assert cli.main(["validate", "x.yaml"]) == Exit.INVALID
+    err = capsys.readouterr().err
+    assert err == "cells/x.yaml:3:7: port: expected 1-65535, got 99999\n"
+
+
+def test_an_internal_error_is_70_never_1(monkeypatch, capsys) -> None:
+    def broken(args):
+        raise ZeroDivisionError("division by zero")
+
+    parser = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), "nodes", broken))
+    monkeypatch.delenv("SCREWDRIVE_DEBUG", raising=False)
+    assert cli.main(["nodes"]) == Exit.INTERNAL
+    err = capsys.readouterr().err
+    assert "internal error: ZeroDivisionError" in err and "Traceback" not in err
+
+
+def _with_func(parser, command: str, func):
+    for action in parser._subparsers._group_actions:
+        action.choices[command].set_defaults(func=func)
+    return parser
+
+
+@pytest.mark.parametrize("command", [c.__name__.rsplit(".", 1)[-1] for c in cli.COMMANDS])
+def test_every_command_has_help(command: str, capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main([command, "--help"])
+    assert stop.value.code == 0
+    assert "usage: screwdrive" in capsys.readouterr().out
