@@ -25,11 +25,12 @@ from screwdrive.behaviours.frames import (
 from screwdrive.behaviours.framework.compute import start_compute
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
-from screwdrive.behaviours.framework.registry import NodeParams, register
+from screwdrive.behaviours.framework.registry import NodeParams, NoParams, register
 from screwdrive.behaviours.station import resolve_method
 from screwdrive.devices.interfaces import DeviceError
 from screwdrive.perception.geometry import compose, invert
 from screwdrive.perception.holes import HoleDetections, detect_holes
+from screwdrive.perception.part import Hole
 from screwdrive.perception.registration import register_holes
 
 
@@ -40,7 +41,7 @@ def _have_targets(bb) -> bool:
 
 def nominal_part_in_ws(ctx: Context, station) -> np.ndarray:
     """T_WS_P from the station estimate, at the gripper's nominal x, y and yaw."""
-    seat = ctx.cell.calibration.T_WS_P_nominal(ctx.part)
+    seat = ctx.require_cell().calibration.T_WS_P_nominal(ctx.require_part())
     x, y = seat[0, 3] * 1000.0, seat[1, 3] * 1000.0
     return part_in_ws(station.roll_deg, station.pitch_deg, station.height_mm, (x, y))
 
@@ -72,7 +73,7 @@ def restore_registration(ctx: Context, bb) -> bool:
 
 
 @register("align_arm", reads=(keys.STATION_POSE,), writes=(keys.ARM_VIEW_POSE, keys.HOLE_TARGETS), category="arm")
-class AlignArm(DeviceJob):
+class AlignArm(DeviceJob["AlignArm.Params"]):
     """Moves the arm camera so its axis is normal to the part's plane (roll, pitch from the station
     cameras), ``standoff_m`` above the screwing surface at the estimated height (paper 4.1). The
     workstation frame comes from the cell's taught T_B_WS. Already done when the hole targets of
@@ -87,10 +88,11 @@ class AlignArm(DeviceJob):
     def steps(self) -> list[Step]:
         if _have_targets(self.bb) or restore_registration(self.ctx, self.bb):
             return []
-        cal, arm = self.ctx.require_cell().calibration, self.ctx.cell.arm
+        cell = self.ctx.require_cell()
+        cal, arm = cell.calibration, cell.arm
         standoff = self.params.standoff_m or cal.camera_standoff_m
         T_WS_P = nominal_part_in_ws(self.ctx, self.bb.get(keys.STATION_POSE))
-        T_WS_C = camera_view_pose(T_WS_P, standoff, self.ctx.part.screw_surface_z_mm / 1000.0)
+        T_WS_C = camera_view_pose(T_WS_P, standoff, self.ctx.require_part().screw_surface_z_mm / 1000.0)
         T_B_F = flange_for(compose(cal.T_B_WS.T, T_WS_C), cal.T_F_C.T)
         self.bb.set(keys.ARM_VIEW_POSE, T_B_F)
         dt, dr = pose_distance(arm.flange_pose(), T_B_F)
@@ -100,7 +102,7 @@ class AlignArm(DeviceJob):
 
 
 @register("capture_arm_image", reads=(keys.HOLE_TARGETS,), writes=(keys.ARM_FRAME,), category="arm")
-class CaptureArmImage(DeviceJob):
+class CaptureArmImage(DeviceJob[NoParams]):
     """Takes one arm-camera image once the arm is still. Each run takes a new image (a retry
     re-images); already done when this cycle's hole targets exist."""
 
@@ -118,12 +120,18 @@ class CaptureArmImage(DeviceJob):
 
 def expected_radius_px(ctx: Context, standoff_m: float) -> float:
     """The holes' bore radius in pixels at the view stand-off (the search range for detection)."""
-    fx = ctx.cell.calibration.arm_camera.fx
-    return min(h.diameter_mm for h in ctx.part.holes) / 2.0 / 1000.0 * fx / standoff_m
+    fx = ctx.require_cell().calibration.arm_camera.fx
+    return min(_bore_mm(h) for h in ctx.require_part().holes) / 2.0 / 1000.0 * fx / standoff_m
+
+
+def _bore_mm(hole: Hole) -> float:
+    """A hole's bore diameter; the part file may leave it out, but loading the part fills it in."""
+    assert hole.diameter_mm is not None  # Hole.__post_init__ fills in the ISO 273 clearance
+    return hole.diameter_mm
 
 
 @register("detect_holes", reads=(keys.ARM_FRAME, keys.HOLE_TARGETS), writes=(keys.HOLE_DETECTIONS,), category="arm")
-class DetectHoles(DeviceJob):
+class DetectHoles(DeviceJob["DetectHoles.Params"]):
     """Finds the circular holes in the arm image (paper: binarise, blur, Hough; default: Hough
     candidates refined to sub-pixel centres). Fails when none is found."""
 
@@ -151,7 +159,7 @@ class DetectHoles(DeviceJob):
 
 @register("register_holes", reads=(keys.HOLE_DETECTIONS, keys.ARM_FRAME, keys.STATION_POSE),
           writes=(keys.HOLE_REGISTRATION, keys.HOLE_TARGETS), category="arm")
-class RegisterHoles(DeviceJob):
+class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
     """Registers the CAD hole pattern to the detections and computes each hole's screwdriver-tip
     target in the arm base frame. The expected in-image rotation (from the taught workstation pose)
     breaks the pattern's symmetry. Fails on an ``ambiguous`` or ``failed`` registration, or (with
@@ -197,14 +205,14 @@ class RegisterHoles(DeviceJob):
         # Holes still to screw must be seen. Not those with a verdict, nor one whose tightening was
         # interrupted: it may hold a screw now (a screw head is not a hole), and `screw` re-checks it.
         record = self.ctx.record
-        todo = [h for h in self.ctx.part.hole_ids
+        part = self.ctx.require_part()
+        todo = [h for h in part.hole_ids
                 if record.hole_status(h) is None and record.open_attempt(h) is None]
         unseen = [h for h in todo if h not in reg.matches]
         if self.params.require_all_visible and unseen:
             self.feedback_message = f"hole(s) {', '.join(unseen)} not seen in the image; re-imaging"
             return Status.FAILURE
         targets = {}
-        part = self.ctx.part
         for i, hole_id in enumerate(reg.hole_ids):
             hole = part.hole(hole_id)
             if reg.plane_pose is not None:

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
-from screwdrive.behaviours.framework.registry import NodeParams, register
+from screwdrive.behaviours.framework.registry import NodeParams, NoParams, register
 
 
 @register("navigate", category="base")
-class Navigate(DeviceJob):
+class Navigate(DeviceJob["Navigate.Params"]):
     """Drives the base to a named map goal. Already done when the base reports it is at that goal
     or docked (docking happens at the goal)."""
 
@@ -23,7 +23,7 @@ class Navigate(DeviceJob):
 
 
 @register("dock", category="base")
-class Dock(DeviceJob):
+class Dock(DeviceJob["Dock.Params"]):
     """Docks the base to the station's marker. Already done when docked to that marker."""
 
     class Params(NodeParams):
@@ -37,7 +37,7 @@ class Dock(DeviceJob):
 
 
 @register("undock", category="base")
-class Undock(DeviceJob):
+class Undock(DeviceJob[NoParams]):
     """Leaves the docking marker. Already done when not docked."""
 
     def steps(self) -> list[Step]:

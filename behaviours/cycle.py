@@ -11,7 +11,7 @@ from screwdrive.behaviours.framework.registry import NodeParams, register
 
 
 @register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
-class Finish(DeviceJob):
+class Finish(DeviceJob["Finish.Params"]):
     """Parks the arm at the cell's home joints, undocks if asked, and succeeds only when every
     hole of the part is OK in the cycle's record (otherwise FAILURE naming the holes that are not).
     Parking is skipped when the arm is already home.
@@ -28,9 +28,10 @@ class Finish(DeviceJob):
         cell = self.ctx.require_cell()
         out: list[Step] = []
         home = cell.geometry.home_q if cell.geometry is not None else None
-        away = home is not None and np.max(np.abs(np.asarray(cell.arm.joints()) - np.asarray(home))) > 1e-3
-        if self.params.park and away:
-            out.append(lambda: cell.arm.move_j(home, self.params.speed, self.params.acceleration))
+        if home is not None:  # a cell without geometry has no home to park at
+            away = np.max(np.abs(np.asarray(cell.arm.joints()) - np.asarray(home))) > 1e-3
+            if self.params.park and away:
+                out.append(lambda: cell.arm.move_j(home, self.params.speed, self.params.acceleration))
         if self.params.undock and cell.base.state().docked_marker:
             out.append(cell.base.undock)
         return out

@@ -18,7 +18,7 @@ from py_trees.common import Status
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.frames import flange_for, offset_along_tool, pose_distance
 from screwdrive.behaviours.framework.context import Context
-from screwdrive.behaviours.framework.device_job import DeviceJob, Step
+from screwdrive.behaviours.framework.device_job import DeviceJob, P, Step
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
 from screwdrive.behaviours.results import HoleResult
 from screwdrive.devices.interfaces import DeviceError, JobState, TighteningResult
@@ -43,11 +43,12 @@ def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
     """The message of the deepest failed node under ``node`` that said why (a leaf's "screwdriver:
     link down", not a retry decorator's "final failure"): what the record keeps for the hole."""
     best = node.feedback_message
-    while node is not None:
-        if node.feedback_message and node.status == Status.FAILURE:
-            best = node.feedback_message
-        failed = [c for c in getattr(node, "children", []) if c.status == Status.FAILURE]
-        node = failed[-1] if failed else None
+    current: py_trees.behaviour.Behaviour | None = node
+    while current is not None:
+        if current.feedback_message and current.status == Status.FAILURE:
+            best = current.feedback_message
+        failed = [c for c in getattr(current, "children", []) if c.status == Status.FAILURE]
+        current = failed[-1] if failed else None
     return best
 
 
@@ -134,17 +135,21 @@ class ForEachHole(py_trees.decorators.Decorator):
         return Status.SUCCESS
 
 
-class _HoleMotion(DeviceJob):
-    """Shared by approach_hole and retract: flange moves relative to the current hole's target."""
+class _HoleMotion(DeviceJob[P]):
+    """Shared by approach_hole and retract: flange moves relative to the current hole's target.
+
+    Generic in the leaf's schema like DeviceJob; the speed and acceleration of a move are passed
+    in, since the two schemas share those fields without a common base class (a base would put
+    them first in the node catalogue)."""
 
     def _target(self) -> np.ndarray:
         hole = self.bb.get(keys.CURRENT_HOLE)
         return self.bb.get(keys.HOLE_TARGETS)[hole]
 
-    def _move(self, T_B_TCP: np.ndarray) -> Step:
+    def _move(self, T_B_TCP: np.ndarray, speed: float, acceleration: float) -> Step:
         cell = self.ctx.require_cell()
         arm, T_F_TCP = cell.arm, cell.calibration.T_F_TCP.T
-        return lambda: arm.move_l(flange_for(T_B_TCP, T_F_TCP), self.params.speed, self.params.acceleration)
+        return lambda: arm.move_l(flange_for(T_B_TCP, T_F_TCP), speed, acceleration)
 
     def _at(self, T_B_TCP: np.ndarray) -> bool:
         cell = self.ctx.require_cell()
@@ -154,7 +159,7 @@ class _HoleMotion(DeviceJob):
 
 
 @register("approach_hole", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), category="screwing")
-class ApproachHole(_HoleMotion):
+class ApproachHole(_HoleMotion["ApproachHole.Params"]):
     """Moves the screwdriver tip to the current hole: first to ``approach_mm`` above it along the
     hole's axis, then straight down to contact (``press_mm`` beyond the surface compresses the
     bit's spring). After a failed attempt it always backs off and comes in again (re-approach).
@@ -180,7 +185,8 @@ class ApproachHole(_HoleMotion):
         if self._at(contact) and self.ctx.record.attempt_count(hole) == 0:  # e.g. resumed while already in position
             return []
         pre = offset_along_tool(target, self.params.approach_mm / 1000.0)
-        return [self._move(pre), self._move(contact)]
+        speed, acceleration = self.params.speed, self.params.acceleration
+        return [self._move(pre, speed, acceleration), self._move(contact, speed, acceleration)]
 
     def nothing_to_do(self) -> Status:
         verdict = getattr(self, "_verdict", None)
@@ -191,7 +197,7 @@ class ApproachHole(_HoleMotion):
 
 
 @register("retract", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), category="screwing")
-class Retract(_HoleMotion):
+class Retract(_HoleMotion["Retract.Params"]):
     """Moves the screwdriver tip back out along the hole's axis to ``approach_mm`` above it.
     Already done when it is there.
 
@@ -204,12 +210,12 @@ class Retract(_HoleMotion):
 
     def steps(self) -> list[Step]:
         pre = offset_along_tool(self._target(), self.params.approach_mm / 1000.0)
-        return [] if self._at(pre) else [self._move(pre)]
+        return [] if self._at(pre) else [self._move(pre, self.params.speed, self.params.acceleration)]
 
 
 @register("screw", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), writes=(keys.HOLE_RESULTS,),
           category="screwing")
-class Screw(DeviceJob):
+class Screw(DeviceJob["Screw.Params"]):
     """Tightens the current hole with controller ``program``. OK only when the controller says OK
     and the final torque is inside [torque_min_nm, torque_max_nm] (when given).
 
@@ -350,7 +356,7 @@ class Screw(DeviceJob):
     def _attained(self) -> tuple[np.ndarray | None, float | None]:
         """The TCP where the arm says it is, and (on the twin only) how far the true tip really
         was from the hole: the journal keeps both, so a report can set belief against truth."""
-        cell = self.ctx.cell
+        cell = self.ctx.require_cell()
         try:
             attained = cell.arm.tcp_pose(cell.calibration.T_F_TCP.T)
         except DeviceError:

@@ -101,7 +101,7 @@ class CaptureStation(py_trees.behaviour.Behaviour):
                     job.cancel()
 
     def _start_captures(self) -> None:
-        cams = self.ctx.cell.workstation.cameras
+        cams = self.ctx.require_cell().workstation.cameras
         for cam in self.params.cameras:
             if cam not in cams:
                 raise DeviceError("workstation", "no_camera", f"no station camera {cam!r} (has {', '.join(cams)})")
@@ -142,7 +142,7 @@ def combine(estimates: dict[str, StationEstimate], cameras: dict, part, method: 
 
 @register("estimate_station_pose", writes=(keys.STATION_FRAMES, keys.STATION_ESTIMATES, keys.STATION_POSE),
           category="station")
-class EstimateStationPose(DeviceJob):
+class EstimateStationPose(DeviceJob["EstimateStationPose.Params"]):
     """Algorithm 1 on each station image: segment the part (the part file's ONNX detector, or the
     classical segmenter), fit its top edge, apply the camera's calibration (delta_cal, k1, k2,
     y_ref). Fails when a camera finds no part or the class label is not the variant's part.
@@ -173,8 +173,8 @@ class EstimateStationPose(DeviceJob):
 
     def _estimate(self, frames: dict) -> tuple[dict, StationPose | None, str]:
         method = resolve_method(self.params.method, self.ctx)
-        cal = self.ctx.cell.calibration
-        part = self.ctx.part
+        cal = self.ctx.require_cell().calibration
+        part = self.ctx.require_part()
         estimates = {}
         for cam, frame in frames.items():
             spec = cal.stations[cam]

@@ -1,6 +1,6 @@
 """Device interfaces (typing.Protocol), real adapters, and ``screwdrive.devices.sim`` (the digital twin).
 
-Knows no behaviours and no executive (see DESIGN.md, "Layering").
+Knows no behaviours and no executive (see docs/architecture.md, "Layering").
 """
 
 if __name__ != "screwdrive.devices":

@@ -27,7 +27,7 @@ from screwdrive.devices.interfaces import Arm, Camera, MobileBase, Screwdriver, 
 from screwdrive.devices.probe import TruthProbe
 from screwdrive.perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import Part, load_part
-from screwdrive.spec import schema as yamlspec
+from screwdrive.spec import schema
 from screwdrive.spec.schema import Mark, Problem, SpecError
 
 if TYPE_CHECKING:  # a type only: the twin is loaded when a cell file asks for it, never here
@@ -179,6 +179,18 @@ class Cell:
             if callable(close):
                 close()
 
+    def halt(self) -> list[str]:
+        """Stop everything that moves: base and arm stop, the screwdriver aborts its rundown. For a
+        failure nobody planned for, so it is best effort: a device that cannot be reached does not
+        keep the others going. Returns what could not be stopped, as ``role: error`` lines."""
+        problems = []
+        for role, stop in (("base", self.base.stop), ("arm", self.arm.stop), ("screwdriver", self.screwdriver.abort)):
+            try:
+                stop()
+            except Exception as exc:  # noqa: BLE001 - every device gets its stop, whatever the one before did
+                problems.append(f"{role}: {type(exc).__name__}: {exc}")
+        return problems
+
     def operator_ack(self) -> bool:
         """Has an operator acknowledged since the latest stop began? Asked of the workstation (the
         twin's reads its scenario's ``operator_ack`` events); a station without an acknowledge
@@ -251,10 +263,10 @@ def _resolve(base: Path, rel: str, fallback_dir: Path | None = None) -> Path:
 
 
 def read_cell_file(path: str | Path) -> CellFile:
-    data = yamlspec.load(path)
-    if not isinstance(data, dict):
+    data = schema.load(path)
+    if not isinstance(data, schema.LDict):  # schema.load reads every mapping as an LDict
         raise SpecError([Problem(Mark(str(path), 1, 1), "a cell file must be a mapping")])
-    cf = yamlspec.parse(CellFile, data, "cell", data.mark)
+    cf = schema.parse(CellFile, data, "cell", data.mark)
     problems = []
     for role in ROLES:
         if role not in cf.devices:
@@ -263,11 +275,11 @@ def read_cell_file(path: str | Path) -> CellFile:
         _load_type(spec.type)
         if role not in ROLES:
             problems.append(Problem(data["devices"].key_mark(role), f"cell.devices: unknown role {role!r}"
-                                    + yamlspec.did_you_mean(role, ROLES)))
+                                    + schema.did_you_mean(role, ROLES)))
         elif (role, spec.type) not in _REGISTRY:
             problems.append(Problem(data["devices"][role].value_mark("type"),
                                     f"cell.devices.{role}: unknown type {spec.type!r}; known: "
-                                    f"{', '.join(device_types(role))}" + yamlspec.did_you_mean(spec.type,
+                                    f"{', '.join(device_types(role))}" + schema.did_you_mean(spec.type,
                                                                                            device_types(role))))
     if cf.calibration.marker not in cf.geometry.markers:
         problems.append(Problem(data["calibration"].value_mark("marker"),

@@ -1,6 +1,6 @@
 """What a behaviour may ask of a device: ``typing.Protocol``s and their result dataclasses.
 
-Every command returns a :class:`Job` at once and the caller polls it: no tick may block (DESIGN.md,
+Every command returns a :class:`Job` at once and the caller polls it: no tick may block (docs/architecture.md,
 "Rules that make this safe"). Query methods (pose, state, ...) are cheap reads of the last known
 device state. A device whose link is down answers commands with a job that reports ``failed`` and
 answers queries by raising :class:`DeviceError`, which behaviours map to FAILURE.

@@ -132,6 +132,13 @@ def _pose_json(T: Any) -> str | None:
     return None if T is None else json.dumps(np.asarray(T, dtype=float).round(9).tolist())
 
 
+def _inserted_id(cur: sqlite3.Cursor) -> int:
+    """The id of the row the INSERT on ``cur`` just made (``lastrowid`` is None only before any INSERT)."""
+    if cur.lastrowid is None:
+        raise TypeError("the cursor made no row: lastrowid is None")  # what int(None) raised before
+    return cur.lastrowid
+
+
 class Journal:
     """One journal file; ``cycle_id`` is the cycle this run works on (set by begin/resume)."""
 
@@ -169,7 +176,7 @@ class Journal:
                 "INSERT INTO cycles (variant, tree_file, part, cell, seed, started_at, started_wall)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (variant, tree_file, part, cell, seed, self.clock.now(), time.strftime("%Y-%m-%dT%H:%M:%S")))
-        self.cycle_id = int(cur.lastrowid)
+        self.cycle_id = _inserted_id(cur)
         return self.cycle_id
 
     def last_cycle(self) -> Cycle | None:
@@ -261,7 +268,7 @@ class Journal:
                 "result_seq_before, started_at) VALUES (?, ?, ?, 'started', ?, ?, ?, ?)",
                 (self._cycle(), hole_id, self.attempt_count(hole_id) + 1, program, _pose_json(target_pose),
                  result_seq_before, self.clock.now()))
-        return int(cur.lastrowid)
+        return _inserted_id(cur)
 
     def finish_attempt(self, attempt_id: int, state: str, *, torque_nm: float | None = None,
                        angle_deg: float | None = None, code: str = "", message: str = "",
@@ -283,8 +290,9 @@ class Journal:
                                  (self._cycle(), hole, hole_status, self.attempt_count(hole), hole_message))
 
     def attempts(self, cycle_id: int | None = None, hole_id: str | None = None) -> list[Attempt]:
-        q, args = "SELECT * FROM attempts", []
-        conds = []
+        q = "SELECT * FROM attempts"
+        args: list[int | str] = []
+        conds: list[str] = []
         if cycle_id is not None:
             conds.append("cycle_id=?")
             args.append(cycle_id)

@@ -1,6 +1,6 @@
 """Rigid transforms and the pinhole camera, in one place.
 
-Poses are 4x4 homogeneous matrices in metres (DESIGN.md, "Frames"); rotations go through
+Poses are 4x4 homogeneous matrices in metres (docs/architecture.md, "Frames"); rotations go through
 ``scipy.spatial.transform.Rotation``. ``T_a_b`` maps points in frame ``b`` to frame ``a``.
 Camera frames follow OpenCV: x right, y down, z along the optical axis.
 """

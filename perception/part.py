@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from screwdrive.spec import schema as yamlspec
+from screwdrive.spec import schema
 from screwdrive.spec.schema import Mark, Problem, SpecError
 
 Fit = Literal["fine", "medium", "coarse"]
@@ -184,11 +184,11 @@ class _PartFile:
 
 def load_part(path: str | Path) -> Part:
     """Read a part file; every problem is reported as ``path:line:col`` in one SpecError."""
-    data = yamlspec.load(path)
+    data = schema.load(path)
     p = str(path)
-    if not isinstance(data, yamlspec.LDict):  # every YAML mapping loads as an LDict
+    if not isinstance(data, schema.LDict):  # every YAML mapping loads as an LDict
         raise SpecError([Problem(Mark(p, 1, 1), "a part file must be a mapping (name, label, top_face, body, holes)")])
-    pf = yamlspec.parse(_PartFile, data, "part", data.mark)
+    pf = schema.parse(_PartFile, data, "part", data.mark)
     problems: list[Problem] = []
     if not pf.holes:
         problems.append(Problem(data.value_mark("holes"), "part: a part needs at least one hole"))

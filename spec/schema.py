@@ -5,8 +5,8 @@ has to point at ``path:line:col``. This module reads YAML into plain ``dict``/``
 that remember where each key and value stood, and converts mappings into dataclasses from their
 type hints, collecting *all* problems of a file instead of stopping at the first.
 
-It sits in ``perception`` because that is the bottom layer (the part model needs it) and every
-other layer may import it. It knows nothing about trees, devices or behaviours.
+It is the bottom floor (``screwdrive.spec``): the part model, cells, scenarios and trees all read
+their files through it, and it knows nothing about trees, devices or behaviours.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def _construct(node: yaml.Node, path: str, problems: list[Problem], scalars: yam
         return scalars.construct_object(node, deep=True)
     except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
         # an unknown tag (`!x`) or a value its explicit tag cannot read (`!!int abc`): a located
-        # problem, not a traceback (issue 9: found by fuzzing)
+        # problem, not a traceback (found by fuzzing)
         what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         problems.append(Problem(mark_of(node, path), f"cannot read this value: {what}"))
         return None

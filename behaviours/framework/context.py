@@ -48,6 +48,13 @@ class Context:
         return self.tick_source()
 
     def require_cell(self) -> Cell:
+        """The cell, for a behaviour that is running (a tree is built without one for ``show``)."""
         if self.cell is None:
             raise RuntimeError("this tree needs a cell (devices); none was given")
         return self.cell
+
+    def require_part(self) -> Part:
+        """The variant's part, for a behaviour that needs its geometry or label while running."""
+        if self.part is None:
+            raise RuntimeError("this tree needs a part; the variant names none")
+        return self.part

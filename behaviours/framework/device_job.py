@@ -8,6 +8,7 @@ errors into FAILURE with a message, and cancels the running job when the leaf is
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Generic, TypeVar
 
 import py_trees
 from py_trees.common import Status
@@ -17,18 +18,23 @@ from screwdrive.behaviours.framework.registry import NodeParams, attach_ports
 from screwdrive.devices.interfaces import DeviceError, Job, JobState
 
 Step = Callable[[], Job]
+P = TypeVar("P", bound=NodeParams)
 
 
-class DeviceJob(py_trees.behaviour.Behaviour):
+class DeviceJob(py_trees.behaviour.Behaviour, Generic[P]):
     """Base of leaves that run a short list of device jobs in order.
 
     Subclasses override ``steps()`` (return [] when the work is already done: idempotence) and,
     when they need to, ``finished(state)`` for the last job's result. The base stores ``params``
     and ``ctx`` and attaches ``self.bb`` with the node's declared ports. They override nothing of
     py_trees' own beyond what this base does.
+
+    ``P`` is the leaf's parameter schema, so ``self.params`` has its fields' types: a leaf names
+    its own nested class, ``class Dock(DeviceJob["Dock.Params"])`` (quoted: the class is being
+    defined), or ``DeviceJob[NoParams]`` when it takes none.
     """
 
-    def __init__(self, name: str, params: NodeParams, ctx: Context):
+    def __init__(self, name: str, params: P, ctx: Context):
         super().__init__(name=name)
         self.params, self.ctx = params, ctx
         self.bb = attach_ports(self)  # exactly the blackboard keys the node declares

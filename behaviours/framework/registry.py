@@ -15,9 +15,10 @@ import inspect
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 NodeKind = Literal["leaf", "decorator", "composite"]
+C = TypeVar("C", bound=type)
 
 
 class NodeParams:
@@ -61,25 +62,39 @@ def first_line(doc: str | None) -> str:
     return (inspect.cleandoc(doc).splitlines() or [""])[0] if doc else ""
 
 
+def _builder(cls: type, kind: NodeKind) -> Callable[..., Any]:
+    """The ``NodeSpec.build`` of a class: its constructor called the way its kind is built."""
+    if kind == "leaf":
+        def build_leaf(node_name: str, p: NodeParams, ctx: Any) -> Any:
+            return cls(name=node_name, params=p, ctx=ctx)
+        return build_leaf
+    if kind == "decorator":
+        def build_decorator(node_name: str, child: Any, p: NodeParams, ctx: Any) -> Any:
+            return cls(name=node_name, child=child, params=p, ctx=ctx)
+        return build_decorator
+
+    def build_composite(node_name: str, children: list[Any], p: NodeParams, ctx: Any) -> Any:
+        return cls(name=node_name, children=children, params=p, ctx=ctx)
+    return build_composite
+
+
+def node_spec(cls: type) -> NodeSpec | None:
+    """The declaration ``@register`` put on ``cls`` itself (not one inherited from a base), if any."""
+    spec = vars(cls).get("NODE_SPEC")
+    return spec if isinstance(spec, NodeSpec) else None
+
+
 def register(name: str, *, kind: NodeKind = "leaf", reads: Iterable[str] = (), writes: Iterable[str] = (),
-             category: str = "") -> Callable[[type], type]:
+             category: str = "") -> Callable[[C], C]:
     """Declare a behaviour class as YAML node ``name``; its nested ``Params`` class is the schema."""
 
-    def annotate(cls: type) -> type:
+    def annotate(cls: C) -> C:
         params = getattr(cls, "Params", NoParams)
         if not dataclasses.is_dataclass(params):
             raise TypeError(f"{cls.__name__}.Params must be a NodeParams subclass")
-        if kind == "leaf":
-            def build(node_name, p, ctx, _cls=cls):
-                return _cls(name=node_name, params=p, ctx=ctx)
-        elif kind == "decorator":
-            def build(node_name, child, p, ctx, _cls=cls):
-                return _cls(name=node_name, child=child, params=p, ctx=ctx)
-        else:
-            def build(node_name, children, p, ctx, _cls=cls):
-                return _cls(name=node_name, children=children, params=p, ctx=ctx)
-        cls.NODE_SPEC = NodeSpec(name, kind, params, build, first_line(cls.__doc__), tuple(reads),
-                                 tuple(writes), category or cls.__module__.rsplit(".", 1)[-1])
+        spec = NodeSpec(name, kind, params, _builder(cls, kind), first_line(cls.__doc__), tuple(reads),
+                        tuple(writes), category or cls.__module__.rsplit(".", 1)[-1])
+        setattr(cls, "NODE_SPEC", spec)  # noqa: B010 - not a declared attribute; node_spec() reads it typed
         return cls
 
     return annotate
@@ -117,8 +132,9 @@ class Registry:
     def add_module(self, module: ModuleType) -> None:
         """Add every class in ``module`` that ``@register`` annotated (in definition order)."""
         for obj in vars(module).values():
-            if inspect.isclass(obj) and "NODE_SPEC" in obj.__dict__ and obj.__module__ == module.__name__:
-                self.add(obj.NODE_SPEC)
+            spec = node_spec(obj) if inspect.isclass(obj) and obj.__module__ == module.__name__ else None
+            if spec is not None:
+                self.add(spec)
 
     def get(self, name: str) -> NodeSpec | None:
         return self._specs.get(name)

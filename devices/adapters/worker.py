@@ -1,6 +1,6 @@
 """Shared plumbing of the real adapters: jobs written by a worker thread, read by ``poll()``.
 
-No tick may block (DESIGN.md): every real adapter does its network or serial I/O on its own
+No tick may block (docs/architecture.md): every real adapter does its network or serial I/O on its own
 background threads. A command creates a :class:`ThreadJob` at once, hands the work to the
 adapter's :class:`Worker`, and returns the job; the work updates the job as it goes and the
 behaviour's ``poll()`` only reads the latest state under a lock.

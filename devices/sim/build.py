@@ -25,13 +25,14 @@ from screwdrive.perception.part import Part
 def cell_geometry(cf: CellFile, part: Part) -> CellGeometry:
     """The nominal geometry of a cell file, as the world needs it (poses as 4x4 matrices)."""
     cal, g = cf.calibration, cf.geometry
+    x, y, yaw = g.start_pose
     return CellGeometry(
         T_M_B=g.T_M_B.T, goals=dict(g.goals), markers=dict(g.markers), T_B_WS=cal.T_B_WS.T, marker=cal.marker,
         T_WS_P=cal.T_WS_P_nominal(part), T_WS_G=cal.gripper.T,
         T_WS_C={n: s.T_WS_C for n, s in cal.stations.items()},
         station_intrinsics={n: s.intrinsics.intrinsics for n, s in cal.stations.items()},
         arm_intrinsics=cal.arm_camera.intrinsics, T_F_C=cal.T_F_C.T, T_F_TCP=cal.T_F_TCP.T,
-        home_q=tuple(g.home_q), start_pose=tuple(g.start_pose), calibration_seed=g.calibration_seed,
+        home_q=tuple(g.home_q), start_pose=(x, y, yaw), calibration_seed=g.calibration_seed,
         true_T_F_C=g.twin_truth.T_F_C.T if g.twin_truth else None,
         true_T_F_TCP=g.twin_truth.T_F_TCP.T if g.twin_truth else None)
 

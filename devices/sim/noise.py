@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from screwdrive.spec import schema as yamlspec
+from screwdrive.spec import schema
 from screwdrive.spec.schema import LDict, Mark, Problem, SpecError
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent / "noise_profile.yaml"
@@ -167,11 +167,11 @@ def merge(base: Any, override: Any) -> Any:
 def load_noise_profile(path: str | Path | None = None, overrides: dict | None = None) -> NoiseProfile:
     """Read a noise profile (the shipped one by default), with optional scenario overrides."""
     p = Path(path) if path is not None else DEFAULT_PROFILE
-    data = yamlspec.load(p)
+    data = schema.load(p)
     if not isinstance(data, dict):
         raise SpecError([Problem(Mark(str(p), 1, 1), "a noise profile must be a mapping")])
     if overrides:
         data = merge(data, overrides)
-    prof = yamlspec.parse(NoiseProfile, data, "noise", data.mark)
+    prof = schema.parse(NoiseProfile, data, "noise", data.mark)
     return NoiseProfile(**{k: getattr(prof, k) for k in NoiseProfile.__dataclass_fields__ if k != "source"},
                         source=str(p))

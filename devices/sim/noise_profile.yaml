@@ -51,7 +51,7 @@ base:
   docking_s: {dist: uniform, scale: 3.0, mean: 15.0, source: "assumption: marker search + docking manoeuvre, 12-18 s"}
   undock_s: {value: 5.0, source: "assumption"}
 screwdriver:
-  tighten_time_s: {dist: uniform, scale: 0.3, mean: 1.5, source: "issue 3: tightening ~1-2 s"}
+  tighten_time_s: {dist: uniform, scale: 0.3, mean: 1.5, source: "assumption: tightening ~1-2 s"}
   target_torque_nm: {value: 2.2, source: "assumption: M4 8.8 into an aluminium thread; within the Kolver PLUTO range (unverified)"}
   final_angle_deg: {dist: normal, scale: 40.0, mean: 1800.0, source: "assumption: ~5 turns of a 0.7 mm-pitch M4 over a 3.5 mm engagement"}
   torque_noise_nm: {value: 0.03, source: "assumption: transducer noise"}

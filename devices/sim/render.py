@@ -32,7 +32,7 @@ import numpy as np
 from scipy.special import ndtri
 
 from screwdrive.perception.geometry import CameraIntrinsics, make_pose, transform_points
-from screwdrive.perception.part import Part
+from screwdrive.perception.part import Hole, Part
 
 # ---------------------------------------------------------------------------------------------
 # Options and truth
@@ -215,12 +215,15 @@ def _finish(img: np.ndarray, rng: np.random.Generator, blur: float, noise: tuple
             unit *= np.float32(read_dn)
         flat += unit
         img = flat.reshape(img.shape)
-    out = np.clip(img, 0, 255, out=img).astype(np.uint8)
+    out: np.ndarray = np.clip(img, 0, 255, out=img).astype(np.uint8)
     if jpeg is not None:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg)])
         if not ok:
             raise RuntimeError("JPEG encoding failed")
-        out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        if decoded is None:
+            raise RuntimeError("JPEG decoding failed")
+        out = decoded
     return out
 
 
@@ -315,8 +318,15 @@ class _PlaneROI:
         return np.clip(0.5 + (across_flats / 2 - d) / scale, 0.0, 1.0).astype(np.float32)
 
 
+def _bore_mm(hole: Hole) -> float:
+    """The hole's bore diameter (mm); ``Hole.__post_init__`` fills in the ISO 273 clearance if none was given."""
+    if hole.diameter_mm is None:
+        raise ValueError(f"hole {hole.id}: no bore diameter (Hole.__post_init__ sets one)")
+    return hole.diameter_mm
+
+
 def _lerp_into(img: np.ndarray, box: tuple[int, int, int, int], cover: np.ndarray,
-               value: np.ndarray | float) -> None:
+               value: np.ndarray | np.floating | float) -> None:
     x0, y0, w, h = box
     roi = img[y0:y0 + h, x0:x0 + w]
     roi += cover * (value - roi)
@@ -344,7 +354,7 @@ def render_arm_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrinsics,
     if box is not None:
         x0, y0, w, h = box
         cover = mask8[y0:y0 + h, x0:x0 + w].astype(np.float32) * np.float32(1 / 255)
-        metal = np.float32(look.metal)
+        metal: np.ndarray | np.floating = np.float32(look.metal)  # a field once textured
         if options.texture:
             metal = metal + look.texture_dn * _low_freq(rng, (h, w), (5, 5))
             streaks = rng.normal(0.0, 0.35 * look.texture_dn, size=(1, w)).astype(np.float32)
@@ -359,7 +369,7 @@ def render_arm_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrinsics,
                 b = _clip_box(px, W, H)
                 if b is not None:
                     fx0, fy0, fw, fh = b
-                    floor_level = np.float32(level)
+                    floor_level: np.ndarray | np.floating = np.float32(level)  # a field once textured
                     if options.texture:
                         floor_level = floor_level + 0.6 * look.texture_dn * _low_freq(rng, (fh, fw), (4, 4))
                     _lerp_into(img, b, _convex_coverage(px, *b), floor_level)
@@ -372,23 +382,24 @@ def render_arm_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrinsics,
     screwed = {h.id: h.id in options.screwed_holes for h in part.holes}
     blobs: list[tuple[float, float, float, float, float, bool]] = []  # x, y, z mm, bore, chamfer, screw
     for hole in part.holes:
-        blobs.append((hole.x_mm, hole.y_mm, hole.z_mm, hole.diameter_mm, hole.chamfer_mm or hole.diameter_mm,
-                      screwed[hole.id]))
+        bore_mm = _bore_mm(hole)
+        blobs.append((hole.x_mm, hole.y_mm, hole.z_mm, bore_mm, hole.chamfer_mm or bore_mm, screwed[hole.id]))
         pc = transform_points(T_C_P, hole.position_m[None])[0]
         uv = intrinsics.project(pc[None])[0]
         centres[hole.id] = (float(uv[0]), float(uv[1]))
         Hz = _plane_homography(intrinsics, T_C_P, hole.z_mm / 1000.0)
-        ell[hole.id] = _ellipse_centre(Hz, hole.x_mm / 1000, hole.y_mm / 1000, hole.diameter_mm / 2000)
-        radii[hole.id] = float(hole.diameter_mm / 2000.0 * intrinsics.fx / pc[2])
-        margin = radii[hole.id] * max(hole.chamfer_mm, hole.diameter_mm) / hole.diameter_mm
+        ell[hole.id] = _ellipse_centre(Hz, hole.x_mm / 1000, hole.y_mm / 1000, bore_mm / 2000)
+        radii[hole.id] = float(bore_mm / 2000.0 * intrinsics.fx / pc[2])
+        margin = radii[hole.id] * max(hole.chamfer_mm, bore_mm) / bore_mm
         visible[hole.id] = bool(margin <= uv[0] <= W - 1 - margin and margin <= uv[1] <= H - 1 - margin
                                 and hole.id not in options.glare_holes)
     extra_px = []
     ref = part.holes[0]
+    ref_bore_mm = _bore_mm(ref)
     z_surface = part.screw_surface_z_mm
     for bx, by in options.extra_blobs_mm:
-        d = options.extra_blob_diameter_mm or ref.diameter_mm
-        blobs.append((bx, by, z_surface, d, (ref.chamfer_mm or d) * d / ref.diameter_mm, False))
+        d = options.extra_blob_diameter_mm or ref_bore_mm
+        blobs.append((bx, by, z_surface, d, (ref.chamfer_mm or d) * d / ref_bore_mm, False))
         uv = _project(intrinsics, T_C_P, np.array([[bx, by, z_surface]]) / 1000.0)[0]
         extra_px.append((float(uv[0]), float(uv[1])))
 
@@ -415,7 +426,8 @@ def render_arm_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrinsics,
         if hid not in centres:
             raise KeyError(f"glare on unknown hole {hid!r}")
         u, v = centres[hid]
-        s = 2.2 * radii[hid] * max(part.hole(hid).chamfer_mm, part.hole(hid).diameter_mm) / part.hole(hid).diameter_mm
+        glare_hole = part.hole(hid)
+        s = 2.2 * radii[hid] * max(glare_hole.chamfer_mm, _bore_mm(glare_hole)) / _bore_mm(glare_hole)
         b = _clip_box(np.array([[u - 3 * s, v - 3 * s], [u + 3 * s, v + 3 * s]]), W, H, pad=0)
         if b is not None:
             x0, y0, w, h = b
@@ -531,7 +543,7 @@ def render_station_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrins
         x0, y0, w, h = b
         cov = _convex_coverage(px, *b)
         shade = _shade(nc, pc.mean(axis=0))
-        face = (colour * shade)[None, None, :] + \
+        face: np.ndarray = (colour * shade)[None, None, :] + \
             (6.0 * _low_freq(rng, (h, w), (3, 3)))[:, :, None]  # blasted-surface sheen
         roi = img[y0:y0 + h, x0:x0 + w]
         roi += cov[:, :, None] * (face - roi)
@@ -556,6 +568,8 @@ def render_station_view(part: Part, T_C_P: np.ndarray, intrinsics: CameraIntrins
         d = float((R @ n) @ (-pc.mean(axis=0) / np.linalg.norm(pc.mean(axis=0))))
         if d > best_dot:
             best, best_dot = corners, d
+    if best is None:
+        raise ValueError("no side face of the part faces the camera (non-finite pose?)")
     top_corners = best[np.isclose(best[:, 2], hi[2])]
     e = intrinsics.project(top_corners @ R.T + t)
     e = e[np.argsort(e[:, 0])]

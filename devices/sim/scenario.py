@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from screwdrive.spec import schema as yamlspec
+from screwdrive.spec import schema
 from screwdrive.spec.schema import Mark, Problem, SpecError
 
 Phase = Literal["navigating", "docking", "arm_moving", "tightening", "capturing"]
@@ -165,18 +165,18 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario file; every problem is reported as ``path:line:col``."""
-    data = yamlspec.load(path)
+    data = schema.load(path)
     if data is None:
         return Scenario(source=str(path))
-    if not isinstance(data, dict):
+    if not isinstance(data, schema.LDict):  # schema.load reads every mapping as an LDict
         raise SpecError([Problem(Mark(str(path), 1, 1), "a scenario file must be a mapping")])
-    sc = yamlspec.parse(Scenario, data, "scenario", data.mark)
+    sc = schema.parse(Scenario, data, "scenario", data.mark)
     return Scenario(**{k: getattr(sc, k) for k in Scenario.__dataclass_fields__ if k != "source"},
                     source=str(Path(path).resolve()))
 
 
 def loads_scenario(text: str, path: str = "<scenario>") -> Scenario:
-    data = yamlspec.loads(text, path)
+    data = schema.loads(text, path)
     if data is None:
         return Scenario()
-    return yamlspec.parse(Scenario, data, "scenario", data.mark)
+    return schema.parse(Scenario, data, "scenario", data.mark)

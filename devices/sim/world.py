@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -28,6 +28,14 @@ from screwdrive.perception.part import Part
 
 STREAMS = ("placement", "docking", "calibration", "arm", "arm_camera", "c1", "c2", "screwdriver")
 INF = math.inf
+_V = TypeVar("_V")
+
+
+def _given(value: _V | None, what: str) -> _V:
+    """``value``, which ``Fault.__post_init__`` guarantees for the fault's kind; a clear error if not."""
+    if value is None:
+        raise ValueError(what)
+    return value
 
 
 def planar_pose(x: float, y: float, yaw_deg: float) -> np.ndarray:
@@ -129,6 +137,13 @@ class FaultState:
     def active(self, t: float) -> bool:
         return self.start is not None and self.start <= t < self.end
 
+    @property
+    def started_at(self) -> float:
+        """The start of a triggered fault (``SimWorld.faults_of`` returns only those)."""
+        if self.start is None:
+            raise RuntimeError(f"{self.fault.kind} fault has not been triggered yet")
+        return self.start
+
 
 class SimWorld:
     """Ground truth and shared state of one simulated cycle."""
@@ -226,10 +241,10 @@ class SimWorld:
         self.events.append(Event(self.clock.now() if t is None else t, kind, device, message, data))
 
     def _log_fault_start(self, fs: FaultState) -> None:
-        f = fs.fault
-        self.log("fault", f.device or f.kind, f"{f.kind} from {fs.start:.3f}s", t=fs.start, kind_=f.kind)
+        f, start = fs.fault, fs.started_at
+        self.log("fault", f.device or f.kind, f"{f.kind} from {start:.3f}s", t=start, kind_=f.kind)
         if f.kind in ("base_safety_stop", "arm_protective_stop"):
-            self.stats.stop_times.append(fs.start)
+            self.stats.stop_times.append(start)
             if fs.end < INF:
                 self.stats.clear_times.append(fs.end)
 
@@ -250,18 +265,19 @@ class SimWorld:
                 self._log_fault_start(fs)
 
     def faults_of(self, kind: str) -> list[FaultState]:
+        """The triggered faults of ``kind`` (their ``started_at`` is set)."""
         return [fs for fs in self.faults if fs.fault.kind == kind and fs.start is not None]
 
     def active(self, kind: str, t: float, device: str | None = None) -> list[FaultState]:
         return [fs for fs in self.faults_of(kind) if fs.active(t) and (device is None or fs.fault.device == device)]
 
     def ack_times(self) -> list[float]:
-        return sorted(fs.start for fs in self.faults_of("operator_ack"))
+        return sorted(fs.started_at for fs in self.faults_of("operator_ack"))
 
     def operator_acked(self, t: float) -> bool:
         """An operator_ack at or before t, and after the latest stop that began at or before t."""
-        starts = [fs.start for k in ("base_safety_stop", "arm_protective_stop") for fs in self.faults_of(k)
-                  if fs.start <= t]
+        starts = [fs.started_at for k in ("base_safety_stop", "arm_protective_stop") for fs in self.faults_of(k)
+                  if fs.started_at <= t]
         since = max(starts) if starts else -INF
         return any(since <= a <= t for a in self.ack_times())
 
@@ -275,12 +291,12 @@ class SimWorld:
     def base_halt_intervals(self) -> list[tuple[float, float]]:
         """When the scanners hold the platform (and the arm): the field violation, and after it,
         if the stop needs an operator's acknowledgement, until the first ack after clearance."""
-        out = []
+        out: list[tuple[float, float]] = []
         for fs in self.faults_of("base_safety_stop"):
             end = fs.end
             if fs.fault.require_ack and end < INF:
                 end = next((a for a in self.ack_times() if a >= end), INF)
-            out.append((fs.start, end))
+            out.append((fs.started_at, end))
         return out
 
     def base_halted(self, t: float) -> bool:
@@ -289,16 +305,17 @@ class SimWorld:
     def halted_time(self, t0: float, t1: float) -> float:
         """Length of [t0, t1] covered by base-scanner halts (the union of intervals)."""
         iv = sorted((max(a, t0), min(b, t1)) for a, b in self.base_halt_intervals() if b > t0 and a < t1)
-        total, cur_a, cur_b = 0.0, None, None
+        total = 0.0
+        cur: tuple[float, float] | None = None  # the merged interval being extended
         for a, b in iv:
-            if cur_b is None or a > cur_b:
-                if cur_b is not None:
-                    total += cur_b - cur_a
-                cur_a, cur_b = a, b
+            if cur is None or a > cur[1]:
+                if cur is not None:
+                    total += cur[1] - cur[0]
+                cur = (a, b)
             else:
-                cur_b = max(cur_b, b)
-        if cur_b is not None:
-            total += cur_b - cur_a
+                cur = (cur[0], max(cur[1], b))
+        if cur is not None:
+            total += cur[1] - cur[0]
         return total
 
     def dropped(self, device: str, t: float) -> bool:
@@ -308,8 +325,8 @@ class SimWorld:
     def drop_start(self, device: str, t0: float, t1: float) -> float | None:
         """The first moment in [t0, t1] at which ``device`` is dropped, if any."""
         names = {device, "workstation"} if device in ("c1", "c2") else {device}
-        cands = [max(fs.start, t0) for fs in self.faults_of("device_drop") if fs.fault.device in names
-                 and fs.start <= t1 and fs.end > t0]
+        cands = [max(fs.started_at, t0) for fs in self.faults_of("device_drop") if fs.fault.device in names
+                 and fs.started_at <= t1 and fs.end > t0]
         return min(cands) if cands else None
 
     def slow_factor(self, device: str, t: float) -> float:
@@ -319,11 +336,11 @@ class SimWorld:
         return f
 
     def protective_stop_start(self, t0: float, t1: float) -> float | None:
-        cands = [fs.start for fs in self.faults_of("arm_protective_stop") if t0 <= fs.start <= t1]
+        cands = [fs.started_at for fs in self.faults_of("arm_protective_stop") if t0 <= fs.started_at <= t1]
         return min(cands) if cands else None
 
     def protective_stop_latched(self, t: float) -> bool:
-        return any(fs.start <= t and not fs.unlocked for fs in self.faults_of("arm_protective_stop"))
+        return any(fs.started_at <= t and not fs.unlocked for fs in self.faults_of("arm_protective_stop"))
 
     def protective_stop_cause(self, t: float) -> bool:
         return bool(self.active("arm_protective_stop", t))
@@ -338,15 +355,16 @@ class SimWorld:
             self.log("motion_during_stop", device, command, t=t)
 
     def glare_holes(self, t: float) -> tuple[str, ...]:
-        return tuple(fs.fault.hole for fs in self.active("glare", t))
+        return tuple(_given(fs.fault.hole, "glare fault without 'hole'") for fs in self.active("glare", t))
 
     def extra_blobs(self, t: float) -> tuple[tuple[float, float], ...]:
-        return tuple((fs.fault.x_mm, fs.fault.y_mm) for fs in self.active("extra_blob", t))
+        return tuple((_given(fs.fault.x_mm, "extra_blob fault without 'x_mm'"),
+                      _given(fs.fault.y_mm, "extra_blob fault without 'y_mm'")) for fs in self.active("extra_blob", t))
 
     def take_nok(self, hole: str | None, t: float) -> str | None:
         """An injected NOK for this hole now, consuming one of its attempts."""
         for fs in self.faults_of("nok"):
-            if fs.fault.hole == hole and fs.start <= t and fs.used < fs.fault.attempts:
+            if fs.fault.hole == hole and fs.started_at <= t and fs.used < fs.fault.attempts:
                 fs.used += 1
                 return fs.fault.code
         return None

@@ -150,9 +150,10 @@ class Runner:
 
 def node_path(node: py_trees.behaviour.Behaviour) -> str:
     parts = []
-    while node is not None:
-        parts.append(node.name)
-        node = node.parent
+    at: py_trees.behaviour.Behaviour | None = node
+    while at is not None:
+        parts.append(at.name)
+        at = at.parent
     return "/".join(reversed(parts))
 
 
@@ -160,7 +161,8 @@ def failure_reason(root: py_trees.behaviour.Behaviour) -> str:
     """Why the tree failed, for a person: follow the failure down from the root (a sequence's failed
     child, a selector's last one, a decorator's child) and report the deepest node on that path
     that said why."""
-    node, best = root, None
+    node: py_trees.behaviour.Behaviour | None = root
+    best: py_trees.behaviour.Behaviour | None = None
     while node is not None:
         if node.feedback_message:
             best = node

@@ -4,6 +4,7 @@ journal and context — and closed again in one place."""
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,6 +25,8 @@ from screwdrive.spec.schema import Mark, Problem, SpecError
 from screwdrive.trees import trees_root
 
 if TYPE_CHECKING:  # a type only: the twin's scenario module loads when a run names a scenario
+    from typing_extensions import TypeIs  # typing.TypeIs is 3.13+; only mypy reads this
+
     from screwdrive.devices.sim.scenario import Scenario
 
 DEFAULT_CELL = "cells/sim.yaml"
@@ -62,7 +65,7 @@ class Session:
     out_dir: Path | None = None
     nothing_to_resume: bool = False  # --resume found the journal's last cycle already finished
     _executor: Any = field(default=None, repr=False)
-    sim_state: Any = None  # screwdrive.devices.sim.state.SimStateStore with --sim-state (issue 9), else None
+    sim_state: Any = None  # screwdrive.devices.sim.state.SimStateStore with --sim-state, else None
 
     @property
     def probe(self) -> TruthProbe | None:
@@ -78,6 +81,14 @@ class Session:
         try:
             self.tree.setup(timeout=setup_timeout)
             return runner.run()
+        except BaseException:
+            # Whatever broke inside (a bug, a full disk), nothing may keep moving: the running leaves are
+            # terminated (they cancel their jobs), then every device is told to stop, since the leaf
+            # that raised may have started a job before it could report RUNNING.
+            with contextlib.suppress(Exception):
+                self.tree.interrupt()
+            self.cell.halt()
+            raise
         finally:
             self.tree.shutdown()
 
@@ -86,7 +97,7 @@ class Session:
         if not self.nothing_to_resume:
             self.journal.finish_cycle(status, message)
         self.journal.close()
-        if self.sim_state is not None:  # issue 9: the twin's last physical state on disk
+        if self.sim_state is not None:  # the twin's last physical state on disk
             self.sim_state.save()
         self.cell.close()
         if self._executor is not None:
@@ -112,7 +123,7 @@ def _operator_ack(cell: Cell) -> Callable[[float], bool]:
     return lambda since: False
 
 
-def _is_scenario(value: Any) -> bool:
+def _is_scenario(value: object) -> TypeIs[Scenario]:
     """A loaded scenario (not a path or a name of one), told apart without importing the twin when
     no scenario was asked for."""
     if value is None:
@@ -157,7 +168,7 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
     the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
     part = part or the_cell.part
     store = None
-    if sim_state is not None:  # issue 9: load the twin's physical state (crash persistence)
+    if sim_state is not None:  # load the twin's physical state (crash persistence)
         from screwdrive.devices.sim.state import SimStateStore
 
         store = SimStateStore.attach(sim_state, the_cell)
@@ -170,8 +181,8 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
         last = jr.last_cycle()
         # The last cycle already finished (a crash after its end was committed): a resume has
         # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
-        nothing_to_resume = not resumed and last is not None and last.status == "success"
-        if nothing_to_resume:
+        if not resumed and last is not None and last.status == "success":
+            nothing_to_resume = True
             jr.cycle_id = last.id
     if not resumed and not nothing_to_resume:
         jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
@@ -181,7 +192,7 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
                   probe=the_cell.probe)
     bt = build_tree(variant, ctx)
     ctx.tick_source = lambda: bt.count
-    if store is not None:  # issue 9: each tick's physical changes are on disk before the next tick
+    if store is not None:  # each tick's physical changes are on disk before the next tick
         bt.add_post_tick_handler(store.on_tick)
     return Session(variant, ctx, bt, clock, rate_hz or the_cell.tick_hz, cell_path, seed, the_cell, part, jr,
                    scenario if _is_scenario(scenario) else None, resumed, out or journal_path.parent,

@@ -1,4 +1,4 @@
-"""Campaigns on the twin (issue 7): N seeded cycles -> the paper's Tables 1-3, Fig. 8, Sec. 6.4.
+"""Campaigns on the twin: N seeded cycles -> the paper's Tables 1-3, Fig. 8, Sec. 6.4.
 
 One cycle is ``run_tree`` with a fresh seed (so a fresh placement, docking error, image noise and
 arm noise; the cell's calibration residual is a property of the cell and stays). Each cycle is

@@ -122,7 +122,7 @@ def markdown(rep: dict) -> str:
                  base["parallel_saving_s"]["mean"] if base else None, "—"))
     L += ["", "Station branch = lights + capture (virtual) + station perception compute (measured here).", ""]
     miss = targets_check(rep)
-    L += ["## Targets (issue 7)", ""]
+    L += ["## Targets", ""]
     L += [f"- MISSED: {m}" for m in miss] or ["- all met"]
     if rep.get("attribution"):
         L += ["", "## Error budget (one source on at a time)", "",

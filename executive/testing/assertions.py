@@ -250,8 +250,10 @@ def expectation_of(expectation: Any = None, result: CycleResult | None = None) -
     if isinstance(expectation, Expectation):
         return expectation
     if isinstance(expectation, dict):
-        return Expectation(**{k: ({str(h): n for h, n in v.items()} if k in ("nok", "attempts") else v)
-                              for k, v in expectation.items()})
+        # the fields come from YAML/JSON (untyped): Expectation.__post_init__ and the checks validate them
+        fields: dict[str, Any] = {k: ({str(h): n for h, n in v.items()} if k in ("nok", "attempts") else v)
+                                  for k, v in expectation.items()}
+        return Expectation(**fields)
     if isinstance(expectation, Scenario):
         return expectation.expect or Expectation()
     if expectation is None:

@@ -32,7 +32,13 @@ def scenario_files(args: Sequence[str] | None) -> list[Path]:
         else:
             raise ValueError(f"{arg}: no such scenario file or folder")
     seen: set[Path] = set()
-    return [p for p in out if not (p.resolve() in seen or seen.add(p.resolve()))]
+    unique: list[Path] = []
+    for p in out:  # the first of each file, however it was named
+        resolved = p.resolve()
+        if resolved not in seen:
+            seen.add(resolved)
+            unique.append(p)
+    return unique
 
 
 def run_case(tree: str, scenario: str, seed: int, overrides: dict | None = None, cell: str | None = None,

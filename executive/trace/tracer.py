@@ -147,8 +147,8 @@ class Tracer:
         if sinks:
             self.rec.set_sinks(*sinks)
         self.rec.send_blueprint(blueprint(), make_active=True, make_default=True)
-        if grpc_uri:
-            self.web = self._serve_web(grpc_uri)
+        if grpc_uri and s.web_port is not None:  # grpc_uri is only set with a web_port
+            self.web = self._serve_web(grpc_uri, s.web_port)
 
     def _spawn_viewer(self) -> str | None:
         if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -164,7 +164,7 @@ class Tracer:
             return None
         return f"rerun+http://127.0.0.1:{port}/proxy"
 
-    def _serve_web(self, grpc_uri: str) -> WebEndpoints | None:
+    def _serve_web(self, grpc_uri: str, web_port: int) -> WebEndpoints | None:
         """The web viewer page. rerun 0.41's in-process web server always binds 0.0.0.0, so for any
         other bind address the bundled ``rerun`` CLI serves the page (``--bind`` honoured)."""
         s = self.sink
@@ -177,23 +177,23 @@ class Tracer:
             if host in ("0.0.0.0", "::") or exe is None:  # noqa: S104
                 if exe is None and host not in ("0.0.0.0", "::"):  # noqa: S104
                     self._say("the rerun CLI is missing; the web viewer page binds all interfaces")
-                rr.serve_web_viewer(web_port=s.web_port, open_browser=False, connect_to=grpc_url)
+                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
             else:
                 helper = subprocess.Popen(  # noqa: S603
-                    [exe, "--serve-web", "--bind", host, "--web-viewer-port", str(s.web_port), grpc_url],
+                    [exe, "--serve-web", "--bind", host, "--web-viewer-port", str(web_port), grpc_url],
                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                _wait_port(host, s.web_port, 10.0)
+                _wait_port(host, web_port, 10.0)
         except Exception as exc:  # noqa: BLE001
-            self._say(f"--web: cannot serve the web viewer on {host}:{s.web_port}: {exc}")
+            self._say(f"--web: cannot serve the web viewer on {host}:{web_port}: {exc}")
             return None
-        viewer = f"http://{shown}:{s.web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+        viewer = f"http://{shown}:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
         self._say(f"web viewer: {viewer}  (gRPC stream {grpc_url})")
         return WebEndpoints(viewer, grpc_url, helper)
 
     # -- the observer's subscriber ----------------------------------------------------------
     def __call__(self, tick: TickChanges) -> None:
         """Log one tick. Called by the tree's observer with the tick's changes."""
-        if self._closed or not self.rec.is_enabled():
+        if self._closed or not rr.is_enabled(self.rec):  # what the method does, but typed
             return
         self.ticks += 1
         try:

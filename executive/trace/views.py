@@ -6,7 +6,7 @@ torque is ``torque_nm``. A value of another type is an error the tracer reports 
 never something silently logged as nothing, so the trace cannot drift from the real types
 unnoticed. Only the generic fallback for keys without a view (``scalar_fields``) enumerates fields.
 
-Only the trace room imports rerun (DESIGN.md, layering).
+Only the trace room imports rerun (docs/architecture.md, layering).
 """
 
 from __future__ import annotations
@@ -304,7 +304,7 @@ def hole_radius_m(hole: Hole) -> float:
 class World:
     """Poses from the run's cell (when there is one), logged when they change.
 
-    Entity tree (frames of DESIGN.md, Fig. 5)::
+    Entity tree (frames of docs/architecture.md, paper Fig. 5)::
 
         world                       map frame (z up)
         world/base                  T_map_M   (MiR platform)

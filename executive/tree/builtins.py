@@ -65,7 +65,8 @@ def _guard(name, child, p: GuardParams, ctx):
     check = ComparisonExpression(variable=p.key, value=p.value, operator=COMPARISONS[p.op])
 
     def condition(blackboard) -> bool:  # py_trees passes the guard's client when the arg is named so
-        return check.operator(blackboard.get(check.variable), check.value)
+        # py_trees 2.6 keeps the value as a generator (there is no ``.value``)
+        return check.operator(blackboard.get(check.variable), check.value_generator())
 
     return decorators.EternalGuard(name=name, child=child, condition=condition, blackboard_keys={p.key})
 

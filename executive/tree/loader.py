@@ -32,7 +32,7 @@ import yaml
 
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeSpec, Registry
-from screwdrive.spec import schema as yamlspec
+from screwdrive.spec import schema
 from screwdrive.spec.schema import Converter, LDict, LList, Mark, Problem, SpecError, did_you_mean
 from screwdrive.trees import trees_root
 
@@ -159,14 +159,14 @@ class _Loader:
                 continue
             # A file's defaults are literal (no $refs), so a subtree means the same wherever it is
             # included; the includer changes them only through `with:`.
-            values[name] = yamlspec.plain(default) if isinstance(default, (LDict, LList)) else default
+            values[name] = schema.plain(default) if isinstance(default, (LDict, LList)) else default
             marks[name] = block.key_mark(name)
         return _Scope(values, marks)
 
     # -- files --------------------------------------------------------------------------------
     def read(self, path: Path, at: Mark | None) -> LDict | None:
         try:
-            data = yamlspec.load(path)
+            data = schema.load(path)
         except SpecError as exc:
             if at is not None and len(exc.problems) == 1 and exc.problems[0].message == "file not found":
                 self.error(at, f"include file not found: {path}")
@@ -309,7 +309,7 @@ class _Loader:
                         self.error(with_block.key_mark(k), f"include {target}: the subtree has no parameter {k!r}"
                                    + did_you_mean(str(k), sub.values))
                         continue
-                    sub.values[k] = yamlspec.plain(v)
+                    sub.values[k] = schema.plain(v)
         for k, v in sub.values.items():
             if v is None and not (isinstance(with_block, LDict) and k in with_block):
                 self.error(tmark, f"include {target}: parameter {k!r} has no default; give it under `with:`")
@@ -374,6 +374,7 @@ def load_variant(path: str | Path, overrides: dict[str, Any] | None = None,
     if not isinstance(variant_name, str) or not variant_name:
         loader.error(data.value_mark("variant") if "variant" in data else data.mark,
                      "variant file: `variant:` (the product variant's name) is required")
+        variant_name = ""  # never used: the problem raises SpecError before the Variant is made
     refs: dict[str, Path | None] = {}
     for key in ("part", "cell"):
         raw = data.get(key)

@@ -1,4 +1,4 @@
-"""Issue 9, bad input: broken tree, part, cell and scenario files (a corpus, and hypothesis fuzzing
+"""Bad input: broken tree, part, cell and scenario files (a corpus, and hypothesis fuzzing
 of the loaders) give exit 2 with ``path:line:col: message`` and never a traceback; broken images
 and ONNX models give a clear error. (Serial lines, HTTP replies and workstation messages:
 tests/adapters — garbage, timeouts, wrong token, oversized, malformed — counted in the README.)"""

@@ -1,4 +1,4 @@
-"""Issue 9, crash and resume: the twin's state survives a SIGKILL (--sim-state), a resumed cycle
+"""Crash and resume: the twin's state survives a SIGKILL (--sim-state), a resumed cycle
 never screws a hole twice, nothing is lost from the journal. Default: a short seeded torture and
 the journal crash points that found bugs; --run-slow: the long torture (>= 30 random kills)."""
 

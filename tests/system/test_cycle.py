@@ -1,6 +1,6 @@
-"""The whole screwdriving cycle on the twin, over virtual time (issue 5's "done when").
+"""The whole screwdriving cycle on the twin, over virtual time.
 
-Written with the integrators' harness (issue 11): the ``screwdrive`` fixture of
+Written with the integrators' harness: the ``screwdrive`` fixture of
 ``screwdrive.executive.testing.plugin`` and ``...testing.assertions``, so the harness runs on every test run."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 9, safety stops and device faults on the twin, measured by the twin's counters.
+"""Safety stops and device faults on the twin, measured by the twin's counters.
 Default run: 20 random safety seeds and the permanent-drop column of the device fault matrix;
 ``--run-slow``: 300 seeds and the whole matrix (drop, transient drop, slow; every device and phase)."""
 

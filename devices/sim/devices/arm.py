@@ -55,7 +55,7 @@ _UR5E_DH = (  # (d, a, alpha) per joint, metres / radians: Universal Robots' pub
 )
 
 
-def ur5e_fk(q: Sequence[float]) -> np.ndarray:
+def ur5e_fk(q: Sequence[float] | np.ndarray) -> np.ndarray:
     """T_B_F of a UR5e for joint angles q (standard DH)."""
     T = np.eye(4)
     for (d, a, alpha), th in zip(_UR5E_DH, q, strict=True):
@@ -237,7 +237,7 @@ class SimArm:
         if self.world.protective_stop_cause(t):
             return False
         for fs in self.world.faults_of("arm_protective_stop"):
-            if fs.start <= t:
+            if fs.started_at <= t:
                 fs.unlocked = True
         self.world.log("unlock", self.name, "unlockProtectiveStop")
         return True

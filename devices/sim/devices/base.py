@@ -34,6 +34,8 @@ class SimMobileBase:
     def _motion_state(self, t: float) -> tuple[np.ndarray, float, str | None]:
         """(pose, progress, failure code) of the running motion at t."""
         m = self._motion
+        if m is None:
+            raise RuntimeError(f"{self.name}: no motion is running")
         t_drop = self.world.drop_start(self.name, m["t0"], t)
         t_eval = min(t, t_drop) if t_drop is not None else t
         moving = (t_eval - m["t0"]) - self.world.halted_time(m["t0"], t_eval)

@@ -69,11 +69,15 @@ class SimScrewdriver:
             lat = math.hypot(dx, dy)
             if best is None or lat < best[1]:
                 best = (h, lat, tip[2] * 1000 - h.z_mm)
+        if best is None:
+            raise ValueError(f"part {part.name!r} has no holes to screw into")
         h, lat, axial = best
         tipmm = (float(tip[0] * 1000), float(tip[1] * 1000), float(tip[2] * 1000))  # campaign truth record
         tilt_term = math.tan(math.radians(tilt)) * sd.engagement_mm.value
         mis = lat + tilt_term
         allow = h.max_misalignment_mm
+        if h.diameter_mm is None:  # Hole.__post_init__ fills in the ISO 273 clearance
+            raise ValueError(f"hole {h.id}: no bore diameter")
         reach = max(h.chamfer_mm, h.diameter_mm) / 2 + h.screw_diameter_mm / 2
         if lat > reach:
             return AttemptTruth(t, None, lat, tilt, axial, mis, allow, False, "NO_ENGAGE", tipmm)
@@ -151,6 +155,8 @@ class SimScrewdriver:
                 final["done"] = True
                 self._complete(t0, truth, code, program, T, trace, double)
             r = self._last
+            if r is None:  # _complete has run (here or in on_cancel): it always sets a result
+                raise RuntimeError(f"{self.name}: tightening finished without a result")
             return JobState("succeeded" if r.ok else "failed", 1.0, f"{self.name}: {r.code}",
                             None if r.ok else r.code, r)
 

@@ -50,27 +50,27 @@ def start_emulators(kinds: list[str], cell: Path | None, speedup: float = 1.0, f
             from screwdrive.devices.emulators.mir import MirEmulator
 
             o = opts("base", "mir_rest")
-            emu = MirEmulator(host="127.0.0.1", port=int(o.get("port", 8080)), user=o.get("user", "distributor"),
+            mir = MirEmulator(host="127.0.0.1", port=int(o.get("port", 8080)), user=o.get("user", "distributor"),
                               password=o.get("password") or "distributor", speedup=speedup,
                               goals=s.get("goals"), markers=s.get("markers"), faults=faults.get("mir"))
-            started.append(emu.start())
-            print(f"mir: MiR REST API v2.0.0 at http://127.0.0.1:{emu.port}/api/v2.0.0 (user {emu.user}); "
+            started.append(mir.start())
+            print(f"mir: MiR REST API v2.0.0 at http://127.0.0.1:{mir.port}/api/v2.0.0 (user {mir.user}); "
                   f"faults: POST /_emulator/faults", file=out)
         if "dashboard" in kinds:
             from screwdrive.devices.emulators.dashboard import DashboardEmulator
 
             o = opts("arm", "ur_rtde")
-            emu = DashboardEmulator(port=int(o.get("dashboard_port", 29999)))
-            started.append(emu.start())
-            print(f"dashboard: UR dashboard server at 127.0.0.1:{emu.port}", file=out)
+            dashboard = DashboardEmulator(port=int(o.get("dashboard_port", 29999)))
+            started.append(dashboard.start())
+            print(f"dashboard: UR dashboard server at 127.0.0.1:{dashboard.port}", file=out)
         if "kolver" in kinds:
             from screwdrive.devices.emulators.kolver import DEFAULT_LINK, KolverEmulator
 
             o = opts("screwdriver", "kolver_serial")
-            emu = KolverEmulator(link=o.get("port", DEFAULT_LINK), tighten_s=1.0 / max(speedup, 1e-3) * 0.5,
-                                 faults=faults.get("kolver"))
-            started.append(emu.start())
-            print(f"kolver: controller on {emu.slave_name} (symlink {emu.link})", file=out)
+            kolver = KolverEmulator(link=o.get("port", DEFAULT_LINK), tighten_s=1.0 / max(speedup, 1e-3) * 0.5,
+                                    faults=faults.get("kolver"))
+            started.append(kolver.start())
+            print(f"kolver: controller on {kolver.slave_name} (symlink {kolver.link})", file=out)
         if "station" in kinds:
             from screwdrive.devices.emulators.station import EmulatedStationHardware
             from screwdrive.devices.station.server import StationServer
@@ -90,10 +90,14 @@ def start_emulators(kinds: list[str], cell: Path | None, speedup: float = 1.0, f
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     kinds = list(KINDS) if args.which == "all" else [args.which]
-    cell = Path(args.cell) if args.cell else (Path(DEFAULT_CELL) if Path(DEFAULT_CELL).exists() else None)
-    if args.cell and not cell.exists():
-        print(f"error: cell file not found: {cell}", file=sys.stderr)
-        return 2
+    cell: Path | None
+    if args.cell:
+        cell = Path(args.cell)
+        if not cell.exists():
+            print(f"error: cell file not found: {cell}", file=sys.stderr)
+            return 2
+    else:
+        cell = Path(DEFAULT_CELL) if Path(DEFAULT_CELL).exists() else None
     faults: dict[str, dict] = {"mir": {}, "kolver": {}}
     if args.mir_estop:
         faults["mir"]["emergency_stop"] = True

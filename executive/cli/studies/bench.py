@@ -72,4 +72,4 @@ def add_parser(sub) -> None:
 
     bench_perception.add_parser(bsub)
     bench_trace.add_parser(bsub)
-    bench_reliability.add_parser(bsub)  # issue 9: safety-stop campaign, device fault matrix
+    bench_reliability.add_parser(bsub)  # safety-stop campaign, device fault matrix

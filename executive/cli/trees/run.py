@@ -32,6 +32,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         with halt_on_signals(runner.stop):
             result = session.execute(runner, setup_timeout=args.setup_timeout)
+    except Exception as exc:  # the devices are stopped by then; the cycle must not stay 'running'
+        session.close("failed", f"internal error: {type(exc).__name__}: {exc}")
+        raise
     finally:
         if tracer is not None:
             tracer.close()

@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.testing.matrix import run_matrix, scenario_files, seed_label, table, write_junit
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"tree": tree, "seeds": seeds, "wall_s": round(wall, 3), "runs": results}))
     else:
         print(table(results, seeds))
-        bad = {}
+        bad: dict[str, dict[str, Any]] = {}
         for c in results:
             if not c["passed"]:
                 bad.setdefault(c["scenario"], c)

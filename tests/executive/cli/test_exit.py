@@ -60,3 +60,27 @@ def test_every_command_has_help(command: str, capsys) -> None:
         cli.main([command, "--help"])
     assert stop.value.code == 0
     assert "usage: screwdrive" in capsys.readouterr().out
+
+
+def test_an_internal_error_mid_run_marks_the_cycle_failed_and_halts_the_devices(monkeypatch, tmp_path, capsys):
+    from screwdrive.behaviours.screwing import Screw
+    from screwdrive.devices.cell import Cell
+    from screwdrive.devices.clock import WallClock
+    from screwdrive.executive.journal import Journal
+
+    def broken(self):
+        raise ZeroDivisionError("a bug in a leaf")
+
+    halted: list[list[str]] = []
+    monkeypatch.setattr(Screw, "update", broken)
+    original = Cell.halt
+    monkeypatch.setattr(Cell, "halt", lambda self: halted.append(original(self)) or halted[-1])
+    monkeypatch.delenv("SCREWDRIVE_DEBUG", raising=False)
+    journal = tmp_path / "j.sqlite"
+    code = cli.main(["run", "assembly_object_1", "--quiet", "--no-trace", "--journal", str(journal),
+                     "--out", str(tmp_path / "out")])
+    assert code == Exit.INTERNAL
+    assert "internal error: ZeroDivisionError: a bug in a leaf" in capsys.readouterr().err
+    cycle = Journal(str(journal), WallClock()).cycles()[-1]
+    assert cycle.status == "failed" and "a bug in a leaf" in cycle.message
+    assert halted == [[]], "every device is told to stop, and each stop succeeded"

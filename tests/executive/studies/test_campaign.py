@@ -1,4 +1,4 @@
-"""Issue 7: campaign metrics against hand values, calibration round trips, a small campaign."""
+"""Campaign metrics against hand values, calibration round trips, a small campaign."""
 
 from __future__ import annotations
 

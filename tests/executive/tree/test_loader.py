@@ -414,3 +414,19 @@ def test_a_local_file_wins_over_the_shipped_one(tmp_path):
         tree: {include: subtrees/safety_hold.yaml}
         """)
     assert load_variant(f).root.name == "Mine"
+
+
+def test_eternal_guard_ticks_its_child_only_while_the_comparison_holds(tmp_path):
+    f = write(tmp_path, "v.yaml", """
+        variant: v
+        tree:
+          eternal_guard: {key: /go, value: true, child: {success: {}}}
+        """)
+    py_trees.blackboard.Blackboard.clear()
+    tree = build_tree(load_variant(f), Context(clock=VirtualClock()))
+    py_trees.blackboard.Blackboard.set("/go", True)
+    tree.tick()
+    assert tree.root.status == py_trees.common.Status.SUCCESS
+    py_trees.blackboard.Blackboard.set("/go", False)
+    tree.tick()
+    assert tree.root.status == py_trees.common.Status.FAILURE
