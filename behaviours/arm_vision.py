@@ -32,6 +32,7 @@ from screwdrive.perception.geometry import compose, invert
 from screwdrive.perception.holes import HoleDetections, detect_holes
 from screwdrive.perception.part import Hole
 from screwdrive.perception.registration import register_holes
+from screwdrive.spec.schema import Positive
 
 
 def _have_targets(bb) -> bool:
@@ -81,9 +82,9 @@ class AlignArm(DeviceJob["AlignArm.Params"]):
     the part was imaged (a resumed cycle) — or the flange is at the view pose."""
 
     class Params(NodeParams):
-        standoff_m: float | None = None  # None: the cell's camera_standoff_m
-        speed: float = 0.25
-        acceleration: float = 1.2
+        standoff_m: Positive | None = None  # None: the cell's camera_standoff_m
+        speed: Positive = 0.25
+        acceleration: Positive = 1.2
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb) or restore_registration(self.ctx, self.bb):
@@ -170,7 +171,7 @@ class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
     class Params(NodeParams):
         method: Literal["auto", "paper", "default"] = "auto"
         require_all_visible: bool = True
-        max_rms_px: float = 3.0
+        max_rms_px: Positive = 3.0
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):

@@ -14,6 +14,7 @@ from py_trees.common import ComparisonExpression, Status
 
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
+from screwdrive.spec.schema import NonNegativeInt
 
 #: A tree file's status words, for every node type that takes one (leaves here, decorators in the tree room).
 STATUSES = {"success": Status.SUCCESS, "failure": Status.FAILURE, "running": Status.RUNNING}
@@ -28,7 +29,7 @@ def _fixed(name: str, cls: type, doc: str) -> NodeSpec:
 
 
 class TickCounterParams(NodeParams):
-    ticks: int
+    ticks: NonNegativeInt
     then: Literal["success", "failure"] = "success"
 
 

@@ -8,6 +8,7 @@ from py_trees.common import Status
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
 from screwdrive.behaviours.framework.registry import NodeParams, register
+from screwdrive.spec.schema import Positive
 
 
 @register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
@@ -21,8 +22,8 @@ class Finish(DeviceJob["Finish.Params"]):
     class Params(NodeParams):
         park: bool = True
         undock: bool = False
-        speed: float = 1.05
-        acceleration: float = 1.4
+        speed: Positive = 1.05
+        acceleration: Positive = 1.4
 
     def steps(self) -> list[Step]:
         cell = self.ctx.require_cell()

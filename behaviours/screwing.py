@@ -9,7 +9,7 @@ result before anything else happens to that hole.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import py_trees
@@ -22,6 +22,7 @@ from screwdrive.behaviours.framework.device_job import DeviceJob, P, Step
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
 from screwdrive.behaviours.results import HoleResult
 from screwdrive.devices.interfaces import DeviceError, JobState, TighteningResult
+from screwdrive.spec.schema import Invalid, NonNegative, Positive, Range, ordered
 
 #: A hole whose verdict is one of these is finished for this cycle.
 FINISHED = ("ok", "nok", "operator")
@@ -58,7 +59,8 @@ class ForEachHole(py_trees.decorators.Decorator):
     """Runs its child once per registered hole, in the part file's order, with the hole's id in
     /holes/current. Skips holes the cycle's record has as finished (ok, nok, or flagged for the
     operator), so a resumed cycle never redoes one. A child failure marks the hole NOK (in the
-    record and /holes/results); then ``on_failure: continue`` goes on with the next hole and
+    record and /holes/results), or ``operator`` when it left a tightening of unknown outcome (an
+    attempt still open); then ``on_failure: continue`` goes on with the next hole and
     ``stop`` fails the cycle. Succeeds once every hole is finished; its feedback names the holes
     that are not OK.
 
@@ -102,7 +104,8 @@ class ForEachHole(py_trees.decorators.Decorator):
         if status == Status.FAILURE:
             if self.ctx.record.hole_status(self._current) not in FINISHED:
                 reason = _deepest_failure(self.decorated) or "failed"
-                self._set_status(self._current, "nok", reason)
+                if not self._flag_open_attempt(self._current, reason):
+                    self._set_status(self._current, "nok", reason)
             if self.params.on_failure == "stop":
                 self.feedback_message = f"hole {self._current} failed; stopping (on_failure: stop)"
                 return Status.FAILURE
@@ -116,6 +119,20 @@ class ForEachHole(py_trees.decorators.Decorator):
     def _set_status(self, hole_id: str, status: str, message: str) -> None:
         self.ctx.record.set_hole_status(hole_id, status, message)
         _update_result(self.bb, hole_id, result=status, message=message)
+
+    def _flag_open_attempt(self, hole_id: str, reason: str) -> bool:
+        """A hole given up on with an attempt still open (a tightening nobody knows the end of) is
+        not NOK but ``operator``: it may hold a seated screw. True when it was flagged."""
+        record = self.ctx.record
+        open_attempt = record.open_attempt(hole_id)
+        if open_attempt is None:
+            return False
+        message = "gave up with a tightening of unknown outcome: check the hole by hand"
+        record.finish_attempt(open_attempt.id, "unknown", code="INTERRUPTED",
+                              message=f"{reason}; the outcome is unknown", hole_status="operator",
+                              hole_message=message)
+        _update_result(self.bb, hole_id, result="operator", attempts=record.attempt_count(hole_id), message=message)
+        return True
 
     def _advance(self) -> None:
         record = self.ctx.record
@@ -170,10 +187,10 @@ class ApproachHole(_HoleMotion["ApproachHole.Params"]):
     Blackboard: reads /holes/current, /holes/targets."""
 
     class Params(NodeParams):
-        approach_mm: float = 30.0
-        press_mm: float = 0.5
-        speed: float = 0.05
-        acceleration: float = 0.5
+        approach_mm: Positive = 30.0
+        press_mm: NonNegative = 0.5
+        speed: Positive = 0.05
+        acceleration: Positive = 0.5
 
     def steps(self) -> list[Step]:
         hole = self.bb.get(keys.CURRENT_HOLE)
@@ -204,9 +221,9 @@ class Retract(_HoleMotion["Retract.Params"]):
     Blackboard: reads /holes/current, /holes/targets."""
 
     class Params(NodeParams):
-        approach_mm: float = 30.0
-        speed: float = 0.05
-        acceleration: float = 0.5
+        approach_mm: Positive = 30.0
+        speed: Positive = 0.05
+        acceleration: Positive = 0.5
 
     def steps(self) -> list[Step]:
         pre = offset_along_tool(self._target(), self.params.approach_mm / 1000.0)
@@ -226,14 +243,21 @@ class Screw(DeviceJob["Screw.Params"]):
     a halt is first re-checked against the controller's last result: a newer result settles it; a
     controller whose result counter survives a restart (``result_counter_persists``) and has not
     moved never started; otherwise the outcome cannot be known and the hole is flagged for the
-    operator instead of screwed again. Preempted mid-tightening, it aborts the rundown.
+    operator instead of screwed again. A rundown whose link is lost (the job fails without a
+    result) is settled the same way at once: by a newer controller result, else flagged for the
+    operator with the attempt finished as ``unknown``. Preempted mid-tightening, it aborts the
+    rundown.
 
     Blackboard: reads /holes/current, /holes/targets; writes /holes/results."""
 
     class Params(NodeParams):
-        program: int
-        torque_min_nm: float | None = None
-        torque_max_nm: float | None = None
+        program: Annotated[int, Range(ge=0, le=99)]  # the Kolver controller's programs are 0-99
+        torque_min_nm: Positive | None = None
+        torque_max_nm: Positive | None = None
+
+        def spec_check(self) -> list[Invalid]:
+            """An inverted window would make every tightening NOK, for good (never retried)."""
+            return ordered(self, "torque_min_nm", "torque_max_nm")
 
     def __init__(self, name: str, params: Params, ctx: Context):
         super().__init__(name, params, ctx)
@@ -323,7 +347,40 @@ class Screw(DeviceJob["Screw.Params"]):
     def failed(self, state: JobState) -> None:
         if state.result is not None and self._attempt_id is not None:
             self._record(self._attempt_id, state.result)
-        # Without a result (the link dropped) the attempt stays open: the next entry re-checks it.
+        # Without a result (the link dropped) the attempt is still open: update() settles it.
+
+    def update(self) -> Status:
+        status = super().update()
+        if status == Status.FAILURE and self._hole and self.ctx.record.open_attempt(self._hole) is not None:
+            return self._settle_lost_attempt()
+        return status
+
+    def _settle_lost_attempt(self) -> Status:
+        """This leaf is failing with the hole's attempt still open: the screwdriver's link was lost
+        mid-rundown (or before the re-check could read the controller). A result the controller
+        has since settles it; otherwise nobody knows whether the screw is seated, and the hole is
+        flagged for the operator rather than left to a retry that could screw it twice."""
+        record = self.ctx.record
+        open_attempt = record.open_attempt(self._hole)
+        if open_attempt is None:
+            return Status.FAILURE
+        self._attempt_id = None
+        reason = self.feedback_message or "screwdriver failed"
+        try:
+            last = self.ctx.require_cell().screwdriver.last_result()
+        except DeviceError:
+            last = None
+        if last is not None and last.seq > (open_attempt.result_seq_before or 0):
+            return Status.SUCCESS if self._record(open_attempt.id, last, recovered=True) else Status.FAILURE
+        # The outcome and the flag in one write: recorded apart, a crash could lose the flag.
+        record.finish_attempt(open_attempt.id, "unknown", code="LINK_LOST",
+                              message=f"{reason}; the controller has no result for it",
+                              hole_status="operator",
+                              hole_message="tightening lost with no result: check the hole by hand")
+        _update_result(self.bb, self._hole, result="operator", attempts=record.attempt_count(self._hole),
+                       message="tightening lost, outcome unknown: operator must check")
+        self.feedback_message = f"hole {self._hole}: {reason}; outcome unknown, flagged for the operator"
+        return Status.FAILURE
 
     def _record(self, attempt_id: int, result: TighteningResult, recovered: bool = False) -> bool:
         """Record a tightening result; True when it counts as OK (controller OK and in the window)."""

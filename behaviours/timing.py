@@ -13,6 +13,7 @@ from py_trees.common import Status
 
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, register
+from screwdrive.spec.schema import NonNegative, Positive
 
 
 @register("timeout", kind="decorator", category="decorator")
@@ -20,7 +21,7 @@ class Timeout(py_trees.decorators.Timeout):
     """Fails its child (and stops it) when it runs longer than ``seconds`` on the executive's clock."""
 
     class Params(NodeParams):
-        seconds: float
+        seconds: Positive
 
         def __post_init__(self) -> None:
             if self.seconds <= 0:
@@ -50,7 +51,7 @@ class Wait(py_trees.behaviour.Behaviour):
     """Stays RUNNING for ``seconds`` on the executive's clock, then returns ``then``."""
 
     class Params(NodeParams):
-        seconds: float
+        seconds: NonNegative
         then: Literal["success", "failure"] = "success"
 
         def __post_init__(self) -> None:

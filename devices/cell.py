@@ -17,7 +17,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from screwdrive.devices.probe import TruthProbe
 from screwdrive.perception.geometry import CameraIntrinsics, compose, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import Part, load_part
 from screwdrive.spec import schema
-from screwdrive.spec.schema import Mark, Problem, SpecError
+from screwdrive.spec.schema import Invalid, Mark, Positive, PositiveInt, Problem, Range, SpecError
 
 if TYPE_CHECKING:  # a type only: the twin is loaded when a cell file asks for it, never here
     from screwdrive.devices.sim.scenario import Scenario
@@ -54,10 +54,10 @@ class PoseSpec:
 
 @dataclass(frozen=True)
 class IntrinsicsSpec:
-    width: int
-    height: int
-    fx: float
-    fy: float
+    width: PositiveInt
+    height: PositiveInt
+    fx: Positive
+    fy: Positive
     cx: float
     cy: float
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -74,11 +74,17 @@ class StationCameraSpec:
     eye: tuple[float, float, float]  # in WS, metres
     target: tuple[float, float, float]  # a point it looks at, in WS
     intrinsics: IntrinsicsSpec
-    measures: str  # 'roll' or 'pitch': which WS angle this camera's edge tilt gives
+    measures: Literal["roll", "pitch"]  # which WS angle this camera's edge tilt gives
     delta_cal_deg: float = 0.0  # eq. 10 offset: theta_cal = theta + delta
     k1: float = 1.0  # mm per px (Alg. 1 line 25)
     k2: float = 0.0  # mm
     y_ref_px: float = 0.0
+
+    def spec_check(self) -> list[Invalid]:
+        # a camera at the point it looks at has no optical axis: every pose derived from it is NaN
+        if float(np.linalg.norm(np.subtract(self.target, self.eye))) < 1e-3:
+            return [("target", f"target {list(self.target)} must lie at least 1 mm from eye {list(self.eye)}")]
+        return []
 
     @property
     def T_WS_C(self) -> np.ndarray:
@@ -97,8 +103,8 @@ class Calibration:
     marker: str
     part_seat: PoseSpec  # the part's bottom-face centre in WS when seated nominally
     gripper: PoseSpec  # top centre of the gripper jaws in WS
-    camera_standoff_m: float = 0.25  # arm camera to the screwing surface when imaging
-    approach_clearance_m: float = 0.02  # TCP above a hole before the final approach
+    camera_standoff_m: Positive = 0.25  # arm camera to the screwing surface when imaging
+    approach_clearance_m: Positive = 0.02  # TCP above a hole before the final approach
 
     def T_WS_P_nominal(self, part: Part) -> np.ndarray:
         """Nominal part origin (top-face centre) in WS: the seat raised by the part's height."""
@@ -148,7 +154,7 @@ class CellFile:
     # The run's clock: auto = virtual when every device is simulated, else wall; wall runs the
     # twin in real time (rehearsal, watching live); virtual with a real device is refused.
     clock: Literal["auto", "virtual", "wall"] = "auto"
-    tick_hz: float = 20.0
+    tick_hz: Annotated[float, Range(gt=0, le=1000)] = 20.0  # finite: an infinite rate freezes the virtual clock
     noise_profile: str | None = None  # None: devices/sim/noise_profile.yaml
 
 
@@ -217,16 +223,32 @@ class BuildContext:
 
 DeviceFactory = Callable[[DeviceSpec, BuildContext], Any]
 _REGISTRY: dict[tuple[str, str], DeviceFactory] = {}
+# The dataclass a device type reads its `options:` into ("module:Class", imported only when a cell
+# file uses the type), so their numbers are checked at load, located, not when the device connects.
+_OPTIONS: dict[tuple[str, str], type | str] = {}
 # Device types whose module registers them when first imported: the twin's stay unloaded (numpy
 # renders, scipy, the world) until a cell file names them.
 _LAZY_TYPES: dict[str, str] = {"sim": "screwdrive.devices.sim.build"}
 
 
-def register_device_type(kind: str, type_name: str, factory: DeviceFactory) -> None:
-    """Make ``type: <type_name>`` available for role ``kind`` (base, arm, screwdriver, ...)."""
+def register_device_type(kind: str, type_name: str, factory: DeviceFactory,
+                         options: type | str | None = None) -> None:
+    """Make ``type: <type_name>`` available for role ``kind`` (base, arm, screwdriver, ...);
+    ``options`` is the dataclass (or ``"module:Class"``) its ``options:`` are checked against."""
     if kind not in ROLES:
         raise ValueError(f"unknown device role {kind!r}; expected one of {', '.join(ROLES)}")
     _REGISTRY[(kind, type_name)] = factory
+    if options is not None:
+        _OPTIONS[(kind, type_name)] = options
+
+
+def options_schema(kind: str, type_name: str) -> type | None:
+    """The options dataclass of a device type, if it declared one."""
+    schema_ = _OPTIONS.get((kind, type_name))
+    if isinstance(schema_, str):
+        module, _, name = schema_.partition(":")
+        schema_ = getattr(importlib.import_module(module), name)
+    return schema_ if isinstance(schema_, type) else None
 
 
 def _load_type(type_name: str) -> None:
@@ -281,6 +303,12 @@ def read_cell_file(path: str | Path) -> CellFile:
                                     f"cell.devices.{role}: unknown type {spec.type!r}; known: "
                                     f"{', '.join(device_types(role))}" + schema.did_you_mean(spec.type,
                                                                                            device_types(role))))
+        elif (options_cls := options_schema(role, spec.type)) is not None:
+            raw = data["devices"][role].get("options")
+            if isinstance(raw, dict):
+                conv = schema.Converter()
+                conv.scalar_fields(options_cls, raw, f"cell.devices.{role}.options")
+                problems.extend(conv.problems)
     if cf.calibration.marker not in cf.geometry.markers:
         problems.append(Problem(data["calibration"].value_mark("marker"),
                                 f"cell.calibration.marker: no marker {cf.calibration.marker!r} in geometry.markers"))

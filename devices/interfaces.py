@@ -61,16 +61,36 @@ class Job(Protocol):
         ...
 
 
+StopKind = Literal["scanner", "estop"]
+"""What kind of safety stop holds the base; each kind has its own recovery rule
+(``screwdrive.behaviours.safety.RECOVERY``, docs/reliability.md "Stop kinds and their recovery"),
+as the arm's :class:`ArmSafety` tells its protective stop from its emergency stop:
+
+- ``scanner``: a protective (scanner, safeguard) field is violated; the base resumes by itself
+  when the field clears.
+- ``estop``: the emergency stop is pressed, or was released and the robot has not been reset yet.
+  It never clears by itself, and no adapter resets it: a person does, at the robot.
+"""
+
+
 @dataclass(frozen=True)
 class BaseState:
     """The mobile base's state. ``mode``: ready, executing, docking, docked, paused,
-    emergency_stop, error. ``safety_stop`` is True while a scanner field is violated now."""
+    emergency_stop, error.
+
+    ``stop`` is the kind of safety stop that holds the base now (None: none); ``safety_stop`` is
+    True whenever ``stop`` is set, whatever its kind. An e-stop stays ``stop="estop"`` after its
+    button is released (``estop_released``) until the robot has been reset, because a released
+    e-stop is not a cleared one (MiR: "after release the robot needs a reset ... before it moves").
+    """
 
     mode: str
     at_goal: str | None = None
     docked_marker: str | None = None
     safety_stop: bool = False
     message: str = ""
+    stop: StopKind | None = None
+    estop_released: bool = False  # stop == "estop": the button is out, the reset on the robot is not done
 
 
 @runtime_checkable
@@ -229,6 +249,7 @@ __all__ = [
     "JobStatus",
     "MobileBase",
     "Screwdriver",
+    "StopKind",
     "TERMINAL",
     "TighteningResult",
     "Workstation",

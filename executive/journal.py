@@ -12,10 +12,26 @@ integrator hands to quality control. Rules:
 Every write is its own transaction (``with self._db``), so a SIGKILL between any two statements
 leaves a consistent file. A :class:`Journal` is the durable
 :class:`~screwdrive.behaviours.framework.record.CycleRecord` the cycle's leaves record through.
+
+Who may write, and what is written to:
+
+- **One writer.** A writing journal holds a single-writer lock (``PATH.lock``,
+  ``devices/writer_lock.py``) from open to :meth:`Journal.close`; a second run on the same
+  journal is refused naming the holder, since it would take up the same cycle and screw its holes
+  twice. The kernel frees the lock when the holder dies, so a crashed run never blocks its resume.
+- **Only a sound journal.** SQLite's ``quick_check`` runs before the first write: a damaged file is
+  refused rather than extended (a cycle written into a malformed file may be lost with it). It can
+  still be read: :meth:`Journal.recovered` copies out every row SQLite can read.
+- **Only a journal.** A journal is marked (``PRAGMA application_id``, ``user_version``); an
+  unmarked file is used only when it is empty or has the journal's own tables, so another
+  program's database never gets journal tables added to it.
+- **Readers write nothing.** ``Journal(path, clock, readonly=True)`` opens through SQLite's
+  read-only URI, takes no lock and works on a read-only file or folder (listing, export).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -27,12 +43,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from screwdrive.devices.writer_lock import WriterLock
 from screwdrive.spec.errors import UserError
 
 if TYPE_CHECKING:
     from screwdrive.behaviours.framework.record import CycleRecord
 
 SCHEMA_VERSION = 1
+#: ``PRAGMA application_id`` of a journal ("SCRD"): what tells a journal from another SQLite file
+APPLICATION_ID = 0x53435244
+#: the tables that identify a journal written before the mark existed (with meta's schema_version)
+JOURNAL_TABLES = frozenset({"meta", "cycles", "attempts", "holes"})
+#: row-by-row reading of a damaged table stops here (journal rowids count up from 1)
+_MAX_PROBED_ROWS = 1_000_000
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS cycles (
@@ -83,6 +106,12 @@ CREATE TABLE IF NOT EXISTS registrations (
     marker TEXT NOT NULL DEFAULT '',   -- the docking marker the base was on
     method TEXT NOT NULL DEFAULT '',
     recorded_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS counters (  -- what a tree counts (a retry's failures), so a restart continues it
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    key TEXT NOT NULL,                 -- the counting node's path in the tree [and the hole it works on]
+    value INTEGER NOT NULL,
+    PRIMARY KEY (cycle_id, key)
 );
 """
 
@@ -142,33 +171,127 @@ def _inserted_id(cur: sqlite3.Cursor) -> int:
 class Journal:
     """One journal file; ``cycle_id`` is the cycle this run works on (set by begin/resume)."""
 
-    def __init__(self, path: str | Path, clock: Any):
+    def __init__(self, path: str | Path, clock: Any, *, readonly: bool = False):
+        """Open the journal at ``path`` (created when missing) to write it, holding its single-writer
+        lock until :meth:`close`; ``readonly``: open an existing journal only to read it (no lock,
+        nothing written, so a read-only file or folder will do, and a run may be writing meanwhile).
+
+        Refused with :class:`JournalError`: a file that is not a journal (another program's SQLite
+        file), a newer schema, and for writing a damaged file (read it with ``readonly`` and
+        :meth:`recovered`); with :class:`~screwdrive.devices.writer_lock.FileInUseError` (a
+        ``UserError`` too): a journal another process is writing."""
         self.path = str(path)
         self.clock = clock
         self.cycle_id: int | None = None
-        if self.path != ":memory:":
+        self.readonly = readonly
+        self.read_notes: list[str] = []  # what a read-only open could not see (a WAL it cannot reach)
+        self._lock: WriterLock | None = None
+        db: sqlite3.Connection | None = None
+        if not readonly and self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+            self._lock = WriterLock.acquire(self.path, "journal")  # before SQLite touches the file
         try:
-            self._db = sqlite3.connect(self.path)
-            self._db.row_factory = sqlite3.Row
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")  # a committed attempt survives power loss
-            self._db.execute("PRAGMA foreign_keys=ON")
-            with self._db:
-                self._db.executescript(SCHEMA)
-                version = self._db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-                if version is None:
-                    self._db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-                elif int(version[0]) > SCHEMA_VERSION:
-                    raise JournalError(f"{self.path}: journal schema {version[0]} is newer than this "
-                                       f"screwdrive ({SCHEMA_VERSION}); upgrade screwdrive")
-        except sqlite3.DatabaseError as exc:
-            raise JournalError(f"{self.path}: not a usable journal ({exc})") from None
+            db = self._connect_readonly() if readonly else sqlite3.connect(self.path)
+            db.row_factory = sqlite3.Row
+            self._db = db
+            if readonly:
+                if _identify(db, self.path) == "empty":
+                    raise JournalError(f"{self.path}: an empty SQLite file, not a screwdrive journal")
+                self._complete_readonly_schema()
+            else:
+                self._prepare_for_writing()
+        except BaseException as exc:
+            if db is not None:
+                with contextlib.suppress(sqlite3.Error):
+                    db.close()
+            self._release_lock()
+            if isinstance(exc, sqlite3.DatabaseError):
+                raise JournalError(f"{self.path}: not a usable journal ({exc})") from None
+            raise
 
-    # -- cycles -----------------------------------------------------------------------------
+    def _prepare_for_writing(self) -> None:
+        """Check the file before the first write (sound, a journal, not newer), then set it up."""
+        db = self._db
+        # both checks only read, so a refused file is left exactly as it was
+        damage = self.damage()
+        if damage:
+            more = f" (and {len(damage) - 1} more)" if len(damage) > 1 else ""
+            raise JournalError(f"{self.path}: not a usable journal: it is damaged (SQLite quick_check: "
+                               f"{damage[0]}{more}); refusing to write to it. Export what can still be read "
+                               f"with `screwdrive journal {self.path} --export json` and run with a new --journal")
+        _identify(db, self.path)
+        newer = int(db.execute("PRAGMA user_version").fetchone()[0])
+        if newer > SCHEMA_VERSION:
+            raise JournalError(f"{self.path}: journal schema {newer} is newer than this screwdrive "
+                               f"({SCHEMA_VERSION}); upgrade screwdrive")
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")  # a committed attempt survives power loss
+        db.execute("PRAGMA foreign_keys=ON")
+        with db:
+            db.executescript(SCHEMA)
+            version = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+            if version is None:
+                db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+            elif int(version[0]) > SCHEMA_VERSION:
+                raise JournalError(f"{self.path}: journal schema {version[0]} is newer than this "
+                                   f"screwdrive ({SCHEMA_VERSION}); upgrade screwdrive")
+            # the mark: from now on this file is known to be a journal without guessing from its tables
+            db.execute(f"PRAGMA application_id={APPLICATION_ID}")
+            db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    def _connect_readonly(self) -> sqlite3.Connection:
+        """SQLite's read-only URI. In a read-only folder SQLite cannot make a WAL journal's index
+        file (``-shm``); the database file alone is then read as immutable, and a WAL left with
+        writes in it is named in :attr:`read_notes` (those writes cannot be seen)."""
+        uri = Path(self.path).absolute().as_uri()  # percent-encodes '?', '#', '%' in the name
+        if not Path(self.path).is_file():
+            raise JournalError(f"{self.path}: no such journal")
+        db = sqlite3.connect(f"{uri}?mode=ro", uri=True)
+        try:
+            db.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            return db
+        except sqlite3.OperationalError:  # "attempt to write a readonly database", "unable to open"
+            db.close()
+        wal = Path(f"{self.path}-wal")
+        if wal.is_file() and wal.stat().st_size > 0:
+            self.read_notes.append(f"{wal}: the journal's latest writes, which cannot be read in a read-only "
+                                   "folder (copy the journal with its -wal file somewhere writable to see them)")
+        return sqlite3.connect(f"{uri}?mode=ro&immutable=1", uri=True)
+
+    def _complete_readonly_schema(self) -> None:
+        """A journal of an older screwdrive may lack a table the reading code queries: read it
+        through a copy in memory that has the current tables too (the file stays untouched)."""
+        have = _tables(self._db)
+        if _schema_tables() <= have:
+            return
+        copy = sqlite3.connect(":memory:")
+        self._db.backup(copy)
+        self._db.close()
+        copy.row_factory = sqlite3.Row
+        copy.executescript(SCHEMA)
+        self._db = copy
+
+    # -- integrity --------------------------------------------------------------------------
+    def damage(self) -> list[str]:
+        """SQLite's ``quick_check`` findings, at most 20, one line each (empty: the file is sound).
+        A page too damaged to be checked is a finding too; a file that is no database at all raises
+        ``sqlite3.DatabaseError``."""
+        try:
+            found = [str(r[0]) for r in self._db.execute("PRAGMA quick_check(20)")]
+        except sqlite3.DatabaseError as exc:
+            if getattr(exc, "sqlite_errorcode", 0) & 0xFF != sqlite3.SQLITE_CORRUPT:
+                raise
+            return [str(exc)]
+        if found == ["ok"]:
+            return []
+        # a finding may come as several lines under a "*** in database main ***" heading
+        return [line.strip() for text in found for line in text.splitlines()
+                if line.strip() and not line.startswith("*** in database")]
+
     def integrity_ok(self) -> bool:
         return self._db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
+    # -- cycles -----------------------------------------------------------------------------
     def begin_cycle(self, variant: str, tree_file: str = "", part: str = "", cell: str = "",
                     seed: int | None = None) -> int:
         with self._db:
@@ -310,6 +433,34 @@ class Journal:
             d[k] = json.loads(d[k]) if d[k] else None
         return Attempt(**d)
 
+    # -- counters -----------------------------------------------------------------------------
+    def counter(self, key: str) -> int:
+        """The cycle's counter ``key`` (0 when never counted)."""
+        row = self._db.execute("SELECT value FROM counters WHERE cycle_id=? AND key=?",
+                               (self._cycle(), key)).fetchone()
+        return int(row[0]) if row else 0
+
+    def increment_counter(self, key: str) -> int:
+        """Add one to the cycle's counter ``key`` in one transaction (a crash keeps either the old
+        or the new count); its new value."""
+        cycle = self._cycle()
+        with self._db:
+            self._db.execute("INSERT INTO counters VALUES (?, ?, 1) "
+                             "ON CONFLICT (cycle_id, key) DO UPDATE SET value = value + 1", (cycle, key))
+            value = self._db.execute("SELECT value FROM counters WHERE cycle_id=? AND key=?",
+                                     (cycle, key)).fetchone()[0]
+        return int(value)
+
+    def reset_counter(self, key: str) -> None:
+        with self._db:
+            self._db.execute("DELETE FROM counters WHERE cycle_id=? AND key=?", (self._cycle(), key))
+
+    def counters(self, cycle_id: int | None = None) -> dict[str, int]:
+        """Every counter of a cycle (this one by default) that is not 0."""
+        cid = self._cycle() if cycle_id is None else cycle_id
+        return {r[0]: int(r[1]) for r in self._db.execute("SELECT key, value FROM counters WHERE cycle_id=?",
+                                                           (cid,))}
+
     # -- export -----------------------------------------------------------------------------
     def export(self, fmt: str) -> str:
         """All cycles and attempts as JSON (nested) or CSV (one row per attempt)."""
@@ -327,7 +478,137 @@ class Journal:
         return buf.getvalue()
 
     def close(self) -> None:
-        self._db.close()
+        """Close the file and release its single-writer lock (idempotent)."""
+        with contextlib.suppress(sqlite3.Error):
+            self._db.close()
+        self._release_lock()
+
+    def _release_lock(self) -> None:
+        lock, self._lock = self._lock, None
+        if lock is not None:
+            lock.release()
+
+    # -- a damaged journal ----------------------------------------------------------------
+    def recovered(self) -> tuple[Journal, list[str]]:
+        """A copy in memory of every row SQLite can still read here, and what could not be read
+        (one line per table): a damaged journal is exported as far as it goes, and the user is told
+        what is missing rather than getting nothing. Read-only on this file."""
+        copy = Journal(":memory:", self.clock)
+        copy._db.execute("PRAGMA foreign_keys=OFF")  # a lost cycle row must not drop its readable attempts
+        lost = list(self.read_notes)
+        try:
+            present = _tables(self._db)
+        except sqlite3.DatabaseError as exc:
+            raise JournalError(f"{self.path}: nothing can be read from the journal ({exc})") from None
+        for table in sorted(_tables(copy._db)):
+            if table not in present:
+                if table in JOURNAL_TABLES:
+                    lost.append(f"table {table}: missing")
+                continue
+            try:
+                have = [str(r[1]) for r in self._db.execute(f'PRAGMA table_info("{table}")')]
+            except sqlite3.DatabaseError as exc:
+                lost.append(f"table {table}: unreadable ({exc})")
+                continue
+            wanted = {str(r[1]) for r in copy._db.execute(f'PRAGMA table_info("{table}")')}
+            columns = [c for c in have if c in wanted]
+            rows, problem = _readable_rows(self._db, table, columns)
+            names, marks = ", ".join(f'"{c}"' for c in columns), ", ".join("?" * len(columns))
+            with copy._db:
+                copy._db.executemany(f'INSERT OR REPLACE INTO "{table}" ({names}) VALUES ({marks})', rows)
+            if problem:
+                lost.append(f"table {table}: {problem}")
+        return copy, lost
+
+
+def _tables(db: sqlite3.Connection) -> set[str]:
+    return {str(r[0]) for r in db.execute("SELECT name FROM sqlite_master WHERE type='table' "
+                                          "AND name NOT LIKE 'sqlite_%'")}
+
+
+def _schema_tables() -> set[str]:
+    """The tables this screwdrive's :data:`SCHEMA` makes."""
+    db = sqlite3.connect(":memory:")
+    try:
+        db.executescript(SCHEMA)
+        return _tables(db)
+    finally:
+        db.close()
+
+
+def _identify(db: sqlite3.Connection, path: str) -> str:
+    """``journal`` or ``empty`` (no tables yet: a new journal); JournalError for any other SQLite
+    file, so that journal tables are never added to another program's database."""
+    app = int(db.execute("PRAGMA application_id").fetchone()[0])
+    if app == APPLICATION_ID:
+        missing = JOURNAL_TABLES - _tables(db)
+        if missing:  # marked as ours, yet a table is gone: damaged, not a journal to write or trust
+            raise JournalError(f"{path}: a damaged journal: its table(s) {', '.join(sorted(missing))} are missing; "
+                               "export what is left with `screwdrive journal PATH --export json` and start a new "
+                               "--journal")
+        return "journal"
+    if app != 0:
+        raise JournalError(f"{path}: an SQLite file of another application (application_id {app:#010x}), "
+                           "not a screwdrive journal; refusing to use it (name a new file with --journal)")
+    tables = _tables(db)
+    if not tables:
+        return "empty"
+    # written before journals were marked: recognised by the journal's own tables
+    if tables >= JOURNAL_TABLES and db.execute("SELECT 1 FROM meta WHERE key='schema_version'").fetchone():
+        return "journal"
+    shown = ", ".join(sorted(tables)[:6]) + (", ..." if len(tables) > 6 else "")
+    raise JournalError(f"{path}: an SQLite database with other tables ({shown}), not a screwdrive journal; "
+                       "refusing to add journal tables to it (name a new file with --journal)")
+
+
+def _readable_rows(db: sqlite3.Connection, table: str, columns: list[str]) -> tuple[list[tuple], str | None]:
+    """Every row of ``table`` SQLite can read, in rowid order, and what could not be read (None:
+    nothing was lost). Past a damaged page the rows are looked up one rowid at a time, which reaches
+    rows on sound pages beyond it."""
+    names = ", ".join(f'"{c}"' for c in columns)
+    rows: dict[int, tuple] = {}
+    try:
+        for r in db.execute(f'SELECT rowid, {names} FROM "{table}" ORDER BY rowid'):
+            rows[int(r[0])] = tuple(r)[1:]
+        return list(rows.values()), None
+    except sqlite3.DatabaseError as exc:
+        error = exc
+    try:
+        top = db.execute(f'SELECT max(rowid) FROM "{table}"').fetchone()[0]
+    except sqlite3.DatabaseError:
+        top = None
+    if top is None:
+        what = f"the rows after rowid {max(rows)} could not be read" if rows else "no row could be read"
+        return [rows[k] for k in sorted(rows)], f"{what} ({error})"
+    missing: list[int] = []
+    for rowid in range(1, min(int(top), _MAX_PROBED_ROWS) + 1):
+        if rowid in rows:
+            continue
+        try:
+            r = db.execute(f'SELECT {names} FROM "{table}" WHERE rowid=?', (rowid,)).fetchone()
+        except sqlite3.DatabaseError:
+            missing.append(rowid)
+            continue
+        if r is not None:
+            rows[rowid] = tuple(r)
+    kept = [rows[k] for k in sorted(rows)]
+    if not missing:
+        return kept, f"{len(kept)} rows read one by one past a damaged page; some may be missing ({error})"
+    return kept, f"rows with rowid {_ranges(missing)} could not be read ({error})"
+
+
+def _ranges(ids: list[int]) -> str:
+    """[1, 2, 3, 7] -> '1-3, 7'"""
+    out: list[str] = []
+    start = prev = ids[0]
+    for i in [*ids[1:], None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        out.append(str(start) if start == prev else f"{start}-{prev}")
+        if i is not None:
+            start = prev = i
+    return ", ".join(out)
 
 
 if TYPE_CHECKING:

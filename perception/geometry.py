@@ -65,6 +65,8 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """Camera pose (OpenCV axes) at ``eye`` whose optical axis points at ``target``."""
     eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
     z = target - eye
+    if not np.linalg.norm(z) > 1e-12:
+        raise ValueError(f"look_at: eye {eye.tolist()} and target {target.tolist()} coincide: no optical axis")
     z /= np.linalg.norm(z)
     x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:  # looking along `up`: pick any perpendicular

@@ -16,10 +16,18 @@ settings=HoleSettings()) -> HoleDetections``
 The expected hole radius in pixels is taken from ``expected_radius_px`` if given, else estimated
 from the image itself (round dark blobs of an Otsu binarisation), so both methods get the same
 search range.
+
+Bounded work: a Hough transform costs in proportion to the edge pixels it votes with, and an image
+of noise is nearly all edges (one took minutes). So the edges the circle search would see are
+counted first and an image with more than ``max_edge_px`` is not searched; more than
+``max_candidates`` circles are not refined; and the whole detection stops at ``time_budget_s``.
+Each of these returns no holes and a message saying which bound was hit (``status`` "failed"),
+never a hang: a part has a handful of holes, so an image that needs more is not a picture of one.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -52,6 +60,11 @@ class HoleDetections:
     radius_px: float  # the expected radius the search used
     message: str = ""
 
+    @property
+    def status(self) -> str:
+        """``ok`` when holes were found, else ``failed`` (``message`` says why)."""
+        return "ok" if self.holes else "failed"
+
     def centres(self) -> np.ndarray:
         return np.array([[h.u, h.v] for h in self.holes], dtype=float).reshape(-1, 2)
 
@@ -74,11 +87,43 @@ class HoleSettings:
     min_edge_fraction: float = 0.7
     max_fit_rms_px: float = 1.0
     min_contrast: float = 15.0
+    # Bounds on the work (module docstring). The shipped parts' twin images have under 20,000
+    # edge pixels and 8 candidates; uniform noise has around 900,000 and would take minutes.
+    max_edge_px: int = 80_000
+    max_candidates: int = 40
+    time_budget_s: float = 2.0
     extra: dict = field(default_factory=dict)
 
 
 class HoleDetectionError(UserError, ValueError):
     """The image cannot be used for hole detection (wrong type, shape, empty)."""
+
+
+class _OverBudget(Exception):
+    """A bound of the search was hit; the message says which (returned as a failed detection)."""
+
+
+class _Budget:
+    """The detection's deadline, checked between steps and between candidates."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds, self.deadline = seconds, time.monotonic() + seconds
+
+    def check(self, doing: str) -> None:
+        if time.monotonic() > self.deadline:
+            raise _OverBudget(f"hole detection ran out of its time budget of {self.seconds:g} s ({doing})")
+
+
+def _check_edges(edges: np.ndarray, s: HoleSettings) -> None:
+    """Refuse a circle search whose Hough transform would vote with more than ``max_edge_px``."""
+    n = cv2.countNonZero(edges)
+    if n > s.max_edge_px:
+        raise _OverBudget(f"too many edge pixels for the circle search ({n} > {s.max_edge_px}): image too noisy")
+
+
+def _check_candidates(n: int, s: HoleSettings) -> None:
+    if n > s.max_candidates:
+        raise _OverBudget(f"too many candidate circles ({n} > {s.max_candidates}): image too noisy")
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -112,20 +157,17 @@ def estimate_hole_radius_px(gray: np.ndarray) -> float | None:
     small = cv2.resize(gray, (gray.shape[1] // k, gray.shape[0] // k), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (5, 5), 0)
     _, dark = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
-    n, _, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    _, _, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
     h, w = small.shape
-    radii = []
-    for i in range(1, n):
-        x, y, bw, bh, area = stats[i]
-        if area < 12 or x == 0 or y == 0 or x + bw >= w or y + bh >= h:
-            continue
-        aspect = bw / bh
-        fill = area / (bw * bh)  # a disc fills pi/4 of its box
-        if 0.6 < aspect < 1.67 and 0.6 < fill < 0.9:
-            radii.append(np.sqrt(area / np.pi) * k)
-    if not radii:
+    # vectorised over the components: a speckled image has hundreds of thousands of them
+    x, y, bw, bh, area = (stats[1:, i].astype(np.float64) for i in range(5))
+    inside = (area >= 12) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+    aspect = bw / np.maximum(bh, 1)
+    fill = area / np.maximum(bw * bh, 1)  # a disc fills pi/4 of its box
+    round_ = inside & (aspect > 0.6) & (aspect < 1.67) & (fill > 0.6) & (fill < 0.9)
+    if not round_.any():
         return None
-    return float(np.median(radii))
+    return float(np.median(np.sqrt(area[round_] / np.pi) * k))
 
 
 def detect_holes(image: np.ndarray, part: Part | None = None, method: str = "default",
@@ -138,17 +180,27 @@ def detect_holes(image: np.ndarray, part: Part | None = None, method: str = "def
     if method not in METHODS:
         raise ValueError(f"unknown hole method {method!r}; expected one of {', '.join(METHODS)}")
     settings = settings or HoleSettings()
+    budget = _Budget(settings.time_budget_s)
     gray = to_gray(image)
     size = (gray.shape[1], gray.shape[0])
     r = expected_radius_px or estimate_hole_radius_px(gray)
     if r is None:
         return HoleDetections([], size, method, 0.0, "no round dark blob found to size the hole search")
-    if method == "paper":
-        holes = _paper_hough(gray, r, settings)
-    else:
-        holes = [h for h in (refine_hole(gray, c, settings) for c in _candidates(gray, r, settings))
-                 if h is not None]
-        holes = _dedupe(holes)
+    try:
+        if method == "paper":
+            holes = _paper_hough(gray, r, settings)
+        else:
+            cands = _candidates(gray, r, settings)
+            holes = []
+            for i, c in enumerate(cands):
+                budget.check(f"refined {i} of {len(cands)} candidates")
+                h = refine_hole(gray, c, settings)
+                if h is not None:
+                    holes.append(h)
+            holes = _dedupe(holes)
+        budget.check("circle search")
+    except _OverBudget as exc:
+        return HoleDetections([], size, method, float(r), str(exc))
     return HoleDetections(holes, size, method, float(r), "" if holes else "no holes found")
 
 
@@ -156,12 +208,14 @@ def _paper_hough(gray: np.ndarray, r: float, s: HoleSettings) -> list[HoleDetect
     """Paper chain: grayscale -> binarise -> Gaussian blur -> Hough circles."""
     _, binary = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     blurred = cv2.GaussianBlur(binary, (s.paper_blur_ksize, s.paper_blur_ksize), s.paper_blur_sigma)
+    _check_edges(cv2.Canny(blurred, s.hough_param1 / 2, s.hough_param1), s)  # the edges HOUGH_GRADIENT votes with
     circles = cv2.HoughCircles(blurred, cv2.HOUGH_GRADIENT, dp=1, minDist=1.5 * r,
                                param1=s.hough_param1, param2=s.hough_param2,
                                minRadius=int(r * (1 - s.radius_tolerance)),
                                maxRadius=int(np.ceil(r * (1 + s.radius_tolerance))))
     if circles is None:
         return []
+    _check_candidates(len(circles[0]), s)
     return [HoleDetection(float(u), float(v), float(rr)) for u, v, rr in circles[0]]
 
 
@@ -172,12 +226,17 @@ def _candidates(gray: np.ndarray, r: float, s: HoleSettings) -> list[tuple[float
                        interpolation=cv2.INTER_AREA) if k > 1 else gray
     small = cv2.GaussianBlur(small, (5, 5), 1.0)
     rs = r / k
+    p1 = s.hough_param1 * 3
+    # the edges HOUGH_GRADIENT_ALT votes with: Canny on Scharr derivatives
+    dx, dy = cv2.Scharr(small, cv2.CV_16S, 1, 0), cv2.Scharr(small, cv2.CV_16S, 0, 1)
+    _check_edges(cv2.Canny(dx, dy, p1 / 2, p1, L2gradient=True), s)
     circles = cv2.HoughCircles(small, cv2.HOUGH_GRADIENT_ALT, dp=1, minDist=1.5 * rs,
-                               param1=s.hough_param1 * 3, param2=s.alt_param2,
+                               param1=p1, param2=s.alt_param2,
                                minRadius=max(2, int(rs * (1 - s.radius_tolerance))),
                                maxRadius=int(np.ceil(rs * (1 + s.radius_tolerance))))
     if circles is None:
         return []
+    _check_candidates(len(circles[0]), s)
     sx, sy = gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]
     # small-image pixel centre i covers full-res [i*k, (i+1)*k): centre (i + 0.5) * k - 0.5
     return [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, rr * (sx + sy) / 2) for u, v, rr in circles[0]]

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from screwdrive.spec import schema
-from screwdrive.spec.schema import Mark, Problem, SpecError
+from screwdrive.spec.schema import Mark, NonNegative, Positive, Problem, SpecError
 
 Fit = Literal["fine", "medium", "coarse"]
 
@@ -70,9 +70,9 @@ class Hole:
     screw: str
     fit: Fit = "medium"
     z_mm: float = 0.0
-    diameter_mm: float | None = None  # None: the ISO 273 clearance for (screw, fit)
-    chamfer_mm: float = 0.0  # outer diameter of the entry chamfer; 0 for none
-    depth_mm: float = 10.0
+    diameter_mm: Positive | None = None  # None: the ISO 273 clearance for (screw, fit)
+    chamfer_mm: NonNegative = 0.0  # outer diameter of the entry chamfer; 0 for none
+    depth_mm: Positive = 10.0
 
     def __post_init__(self) -> None:
         nominal_diameter_mm(self.screw)
@@ -101,9 +101,9 @@ class Hole:
 
 @dataclass(frozen=True)
 class Body:
-    length_mm: float
-    width_mm: float
-    height_mm: float
+    length_mm: Positive
+    width_mm: Positive
+    height_mm: Positive
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ class Recess:
     """A pocket in the top face whose floor is the screwing surface (assembly object 2)."""
 
     outline_mm: list[tuple[float, float]]
-    depth_mm: float
+    depth_mm: Positive
 
 
 @dataclass(frozen=True)
@@ -182,6 +182,20 @@ class _PartFile:
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
 
 
+def inside_outline(x: float, y: float, outline: list[tuple[float, float]]) -> bool:
+    """Whether (x, y) lies inside the polygon ``outline`` or on its edge (even-odd rule)."""
+    inside = False
+    n = len(outline)
+    for i in range(n):
+        (x1, y1), (x2, y2) = outline[i], outline[(i + 1) % n]
+        cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
+        if cross == 0 and min(x1, x2) <= x <= max(x1, x2) and min(y1, y2) <= y <= max(y1, y2):
+            return True  # on this edge
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
 def load_part(path: str | Path) -> Part:
     """Read a part file; every problem is reported as ``path:line:col`` in one SpecError."""
     data = schema.load(path)
@@ -199,6 +213,11 @@ def load_part(path: str | Path) -> Part:
         seen.add(h.id)
     if len(pf.top_face.outline_mm) < 3:
         problems.append(Problem(data.value_mark("top_face"), "part: top_face.outline_mm needs at least 3 points"))
+    else:  # a hole off the top face would send the arm beside the part
+        for i, h in enumerate(pf.holes):
+            if not inside_outline(h.x_mm, h.y_mm, pf.top_face.outline_mm):
+                problems.append(Problem(data["holes"].item_mark(i), f"part.holes[{i}]: hole {h.id!r} at "
+                                        f"({h.x_mm:g}, {h.y_mm:g}) mm is outside the top face outline"))
     if problems:
         raise SpecError(problems)
     return Part(**{k: getattr(pf, k) for k in _PartFile.__dataclass_fields__}, source=str(Path(path).resolve()))

@@ -13,15 +13,19 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import re
 import types
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
+from screwdrive.spec.composing import BoundedLoader, Refused
 from screwdrive.spec.errors import UserError
+from screwdrive.spec.reading import UnreadableFile, read_text
 
 
 @dataclass(frozen=True)
@@ -120,10 +124,23 @@ def _construct(node: yaml.Node, path: str, problems: list[Problem], scalars: yam
         return None
 
 
-def loads(text: str, path: str = "<string>") -> Any:
-    """Parse YAML text into LDict/LList/scalars; raise SpecError on syntax errors or duplicate keys."""
+def _compose(text: str) -> yaml.Node | None:
+    """The one document of ``text`` as a node tree, within the limits of ``spec.composing``."""
+    loader = BoundedLoader(text)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        return loader.get_single_node()
+    finally:
+        loader.dispose()
+
+
+def loads(text: str, path: str = "<string>") -> Any:
+    """Parse YAML text into LDict/LList/scalars; raise SpecError on syntax errors, duplicate keys,
+    and files past the composer's limits (nesting depth, alias uses, expanded size)."""
+    try:
+        node = _compose(text)
+    except Refused as exc:
+        raise SpecError([Problem(Mark(path, exc.mark.line + 1, exc.mark.column + 1),
+                                 f"refused: {exc.message}")]) from None
     except yaml.MarkedYAMLError as exc:
         m = exc.problem_mark or exc.context_mark
         line, col = (m.line + 1, m.column + 1) if m else (1, 1)
@@ -146,19 +163,23 @@ def loads(text: str, path: str = "<string>") -> Any:
     return value
 
 
+class FileError(SpecError):
+    """A file not read at all (missing, not a regular file, too large, not UTF-8): one problem at
+    its line 1, and the bare ``reason``, so a file that names it (an include) can say it there."""
+
+    def __init__(self, path: str, reason: str):
+        self.path, self.reason = path, reason
+        super().__init__([Problem(Mark(path, 1, 1), reason)])
+
+
 def load(path: str | Path) -> Any:
-    """Read and parse a YAML file; an unreadable file is a SpecError at line 1."""
+    """Read (``spec.reading``: regular files up to a size limit) and parse a YAML file; a file that
+    cannot be read is a FileError at its line 1."""
     p = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError([Problem(Mark(p, 1, 1), "file not found")]) from None
-    except IsADirectoryError:
-        raise SpecError([Problem(Mark(p, 1, 1), "is a directory, expected a YAML file")]) from None
-    except UnicodeDecodeError as exc:
-        raise SpecError([Problem(Mark(p, 1, 1), f"not a UTF-8 text file ({exc.reason})")]) from None
-    except OSError as exc:
-        raise SpecError([Problem(Mark(p, 1, 1), f"cannot read: {exc.strerror}")]) from None
+        text = read_text(path)
+    except UnreadableFile as exc:
+        raise FileError(p, exc.reason) from None
     return loads(text, p)
 
 
@@ -169,11 +190,86 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# Value ranges: declared on fields as ``Annotated[float, Range(gt=0)]``
+
+
+@dataclass(frozen=True)
+class Range:
+    """Bounds of a number field, declared in its type hint: ``Annotated[float, Range(gt=0)]``.
+
+    The converter checks them after the type (a number is finite before it is compared), so a value
+    out of range is a located problem at load instead of a misbehaving device mid-cycle. One
+    mechanism for every schema, so ``screwdrive nodes`` can show the bounds with the type.
+    """
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+
+    def violated(self, value: float) -> bool:
+        return ((self.gt is not None and not value > self.gt) or (self.ge is not None and not value >= self.ge)
+                or (self.lt is not None and not value < self.lt) or (self.le is not None and not value <= self.le))
+
+    def __str__(self) -> str:
+        parts = [f"{op} {_num(bound)}" for op, bound in ((">", self.gt), (">=", self.ge), ("<", self.lt),
+                                                          ("<=", self.le)) if bound is not None]
+        return " and ".join(parts)
+
+
+def _num(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+#: Shorthands for the ranges most fields need (use them in every schema, so bounds read alike).
+Positive = Annotated[float, Range(gt=0)]
+NonNegative = Annotated[float, Range(ge=0)]
+PositiveInt = Annotated[int, Range(ge=1)]
+NonNegativeInt = Annotated[int, Range(ge=0)]
+Port = Annotated[int, Range(ge=1, le=65535)]
+
+#: What a schema's ``spec_check`` yields: (field name, message), located at that field's value; the
+#: message names the field ("times must be ..."), as a ``__post_init__`` error would.
+Invalid = tuple[str, str]
+
+
+def ordered(obj: Any, low: str, high: str, *, strict: bool = True) -> list[Invalid]:
+    """The problem of a window whose ``low`` field is not below its ``high`` field (either may be None:
+    an open end), for a schema's ``spec_check``."""
+    lo, hi = getattr(obj, low), getattr(obj, high)
+    if lo is None or hi is None or (lo < hi if strict else lo <= hi):
+        return []
+    return [(high, f"{high} ({_num(hi)}) must be {'>' if strict else '>='} {low} ({_num(lo)})")]
+
+
+#: A name that becomes a file or folder name (a variant, a scenario): no separators, no leading dot.
+SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name a folder under runs/ (it would point elsewhere), or None when it can."""
+    if SAFE_NAME.match(name) and ".." not in name:
+        return None
+    return (f"{name!r} is not a usable name (it names an output folder): letters, digits, '_', '.', '-', "
+            "starting with a letter or digit, no '..'")
+
+
+def _unwrap(tp: Any) -> tuple[Any, tuple[Range, ...]]:
+    """(the bare type, its declared ranges) of a possibly ``Annotated`` hint."""
+    if get_origin(tp) is Annotated:
+        base, *extras = get_args(tp)
+        return base, tuple(e for e in extras if isinstance(e, Range))
+    return tp, ()
+
+
+# ---------------------------------------------------------------------------------------------
 # Typed conversion from type hints
 
 
 def type_name(tp: Any) -> str:
     """A readable name for a type hint, as `screwdrive nodes` and error messages show it."""
+    if get_origin(tp) is Annotated:  # the bare type: ranges are said by the error that breaks them
+        return type_name(_unwrap(tp)[0])
     origin = get_origin(tp)
     if tp is type(None):
         return "null"
@@ -216,7 +312,20 @@ class Converter:
         self.problems.append(Problem(mark, message))
 
     def convert(self, value: Any, tp: Any, mark: Mark, what: str) -> Any:
-        """Return ``value`` as ``tp``; on mismatch record a problem and return None."""
+        """Return ``value`` as ``tp``; on mismatch record a problem and return None.
+
+        Floats must be finite (NaN passes every comparison, so it would silently disable a limit);
+        ranges declared with ``Annotated[..., Range(...)]`` are checked after the type."""
+        if get_origin(tp) is Annotated:
+            base, ranges = _unwrap(tp)
+            before = len(self.problems)
+            out = self.convert(value, base, mark, what)
+            if len(self.problems) == before and isinstance(out, (int, float)) and not isinstance(out, bool):
+                for r in ranges:
+                    if r.violated(out):
+                        self.error(mark, f"{what} must be {r}, got {_num(out)}")
+                        return None
+            return out
         origin = get_origin(tp)
         if tp is Any:
             return value
@@ -234,6 +343,11 @@ class Converter:
                 out = trial.convert(value, arg, mark, what)
                 if not trial.problems:
                     return out
+            # No arm takes it. One whose kind matches (a number for `float | None`, a mapping for a
+            # dataclass) says what is wrong inside: "expected a finite number", not "expected float | null".
+            for arg in args:
+                if _shape_matches(value, arg):
+                    return self.convert(value, arg, mark, what)
             self.error(mark, f"{what}: expected {type_name(tp)}, got {_describe(value)}")
             return None
         if origin is Literal:
@@ -260,7 +374,14 @@ class Converter:
             return None
         if tp is float:
             if isinstance(value, (int, float)) and not isinstance(value, bool):
-                return float(value)
+                try:
+                    number = float(value)
+                except OverflowError:  # an integer too large for a float
+                    number = math.inf
+                if math.isfinite(number):
+                    return number
+                self.error(mark, f"{what}: expected a finite number, got {_num(number)}")
+                return None
             self.error(mark, f"{what}: expected a number, got {_describe(value)}")
             return None
         if tp is str:
@@ -310,7 +431,7 @@ class Converter:
     def dataclass(self, cls: type, mapping: dict, what: str, mark: Mark | None = None) -> Any:
         """Build dataclass ``cls`` from ``mapping``: unknown, missing and mistyped fields are problems."""
         mark = getattr(mapping, "mark", mark) or Mark("<unknown>", 1, 1)
-        hints = get_type_hints(cls)
+        hints = get_type_hints(cls, include_extras=True)
         fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
         kwargs: dict[str, Any] = {}
         ok = True
@@ -332,10 +453,54 @@ class Converter:
         if not ok:
             return None
         try:
-            return cls(**kwargs)
+            obj = cls(**kwargs)
         except (ValueError, TypeError) as exc:  # __post_init__ checks of ranges and relations
             self.error(mark, f"{what}: {exc}")
             return None
+        # The validator hook: relations between fields (an ordered window), each at its field's value.
+        check = getattr(obj, "spec_check", None)
+        problems = list(check()) if callable(check) else []
+        for name, message in problems:
+            at = mapping.value_mark(name) if isinstance(mapping, LDict) and name in mapping else mark
+            self.error(at, f"{what}: {message}" if what else message)
+        return None if problems else obj
+
+
+    def scalar_fields(self, cls: type, mapping: dict, what: str) -> None:
+        """Check the scalar fields (numbers, strings, flags) of ``mapping`` against dataclass ``cls``,
+        their ranges included, and leave the rest to its owner: a device's ``options:`` are read by
+        its adapter (which knows their aliases and structured forms), but a port or a timeout out of
+        range must still be found at load, at its line."""
+        hints = get_type_hints(cls, include_extras=True)
+        names = {f.name for f in dataclasses.fields(cls) if f.init}
+        for key, value in mapping.items():
+            if key in names and _is_scalar(hints[key]):
+                vm = mapping.value_mark(key) if isinstance(mapping, LDict) else getattr(mapping, "mark", None)
+                self.convert(value, hints[key], vm or Mark("<unknown>", 1, 1), f"{what}.{key}")
+
+
+def _is_scalar(tp: Any) -> bool:
+    tp, _ = _unwrap(tp)
+    if get_origin(tp) in (Union, types.UnionType):
+        return all(_is_scalar(a) for a in get_args(tp))
+    return tp in (float, int, bool, str, type(None))
+
+
+def _shape_matches(value: Any, tp: Any) -> bool:
+    """Whether ``value`` is of the kind ``tp`` reads (numbers for float, a mapping for a dataclass),
+    whatever is wrong with it inside."""
+    tp, _ = _unwrap(tp)
+    origin = get_origin(tp)
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is float:
+        return is_number
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if origin in (list, tuple):
+        return isinstance(value, list)
+    if origin is dict or (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
+        return isinstance(value, dict)
+    return False
 
 
 def parse(cls: type, mapping: Any, what: str, mark: Mark) -> Any:
@@ -358,7 +523,7 @@ def plain(value: Any) -> Any:
 
 def schema_rows(cls: type) -> list[tuple[str, str, str]]:
     """(name, type, default) for each init field of a dataclass schema, for `screwdrive nodes`."""
-    hints = get_type_hints(cls)
+    hints = get_type_hints(cls, include_extras=True)
     rows = []
     for f in dataclasses.fields(cls):
         if not f.init:
@@ -374,15 +539,25 @@ def schema_rows(cls: type) -> list[tuple[str, str, str]]:
 
 
 __all__ = [
+    "Invalid",
     "LDict",
     "LList",
     "Mark",
+    "NonNegative",
+    "NonNegativeInt",
+    "Port",
+    "Positive",
+    "PositiveInt",
     "Problem",
+    "Range",
     "SpecError",
+    "FileError",
     "Converter",
     "did_you_mean",
     "load",
     "loads",
+    "name_problem",
+    "ordered",
     "parse",
     "plain",
     "schema_rows",

@@ -11,7 +11,10 @@ checking a tree, unit tests). Both follow the same rules:
   a started attempt without an outcome is *open* (a crash or a halt mid-tightening);
 - ``finish_attempt`` with ``hole_status`` sets the attempt's outcome and the hole's verdict in one
   step, so neither can be recorded without the other;
-- attempt counts include every attempt of the hole, open ones too.
+- attempt counts include every attempt of the hole, open ones too;
+- a counter a tree relies on (a ``retry`` node's failures) is kept here too, by a key naming
+  the node (and the hole it works on), so a restarted run continues the count instead of
+  granting a fresh budget. A counter never set is 0.
 """
 
 from __future__ import annotations
@@ -84,6 +87,18 @@ class CycleRecord(Protocol):
         """(targets, base pose, docking marker) saved for this cycle, or None."""
         ...
 
+    def counter(self, key: str) -> int:
+        """The cycle's counter ``key`` (0 when never counted)."""
+        ...
+
+    def increment_counter(self, key: str) -> int:
+        """Add one to the cycle's counter ``key`` and return its new value (one durable write)."""
+        ...
+
+    def reset_counter(self, key: str) -> None:
+        """Set the cycle's counter ``key`` back to 0."""
+        ...
+
 
 @dataclass(frozen=True)
 class MemoryAttempt:
@@ -133,6 +148,7 @@ class MemoryRecord:
         self._attempts: dict[int, MemoryAttempt] = {}
         self._verdicts: dict[str, MemoryVerdict] = {}
         self._registration: tuple[dict[str, np.ndarray], np.ndarray, str] | None = None
+        self._counters: dict[str, int] = {}
         self._ids = itertools.count(1)
 
     def _now(self) -> float | None:
@@ -196,3 +212,18 @@ class MemoryRecord:
             return None
         targets, base_pose, marker = self._registration
         return {h: T.copy() for h, T in targets.items()}, base_pose.copy(), marker
+
+    # -- counters ---------------------------------------------------------------------------
+    def counter(self, key: str) -> int:
+        return self._counters.get(key, 0)
+
+    def increment_counter(self, key: str) -> int:
+        self._counters[key] = self.counter(key) + 1
+        return self._counters[key]
+
+    def reset_counter(self, key: str) -> None:
+        self._counters.pop(key, None)
+
+    def counters(self) -> dict[str, int]:
+        """Every counter that is not 0 (for tests and reports)."""
+        return dict(self._counters)

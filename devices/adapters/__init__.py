@@ -69,10 +69,12 @@ def register_real_devices() -> None:
         k = {n: s.intrinsics.intrinsics for n, s in ctx.cell.calibration.stations.items()}
         return make_station_tcp("workstation", _opts(spec), ctx.clock, intrinsics=k)
 
-    register_device_type("base", "mir_rest", base)
-    register_device_type("arm", "ur_rtde", arm)
-    register_device_type("screwdriver", "kolver_serial", kolver_serial)
-    register_device_type("screwdriver", "kolver_io", kolver_io)
-    register_device_type("arm_camera", "pylon", pylon)
-    register_device_type("arm_camera", "opencv", opencv)
-    register_device_type("workstation", "station_tcp", station)
+    A = "screwdrive.devices.adapters"  # the options dataclasses, imported only for a cell that uses them
+    register_device_type("base", "mir_rest", base, f"{A}.mir:MirConfig")
+    register_device_type("arm", "ur_rtde", arm, f"{A}.ur:UrConfig")
+    register_device_type("screwdriver", "kolver_serial", kolver_serial, f"{A}.kolver:KolverSerialConfig")
+    register_device_type("screwdriver", "kolver_io", kolver_io, f"{A}.kolver:KolverIOConfig")
+    register_device_type("arm_camera", "pylon", pylon, f"{A}.cameras:PylonConfig")
+    register_device_type("arm_camera", "opencv", opencv, f"{A}.cameras:OpenCVConfig")
+    register_device_type("workstation", "station_tcp", station,
+                         "screwdrive.devices.station.client:StationConfig")

@@ -25,6 +25,7 @@ import numpy as np
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import DeviceError, Frame, Job
 from screwdrive.perception.geometry import CameraIntrinsics
+from screwdrive.spec.schema import NonNegativeInt, Positive, PositiveInt
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -42,14 +43,14 @@ def intrinsics_from(d: dict | CameraIntrinsics) -> CameraIntrinsics:
 @dataclass(frozen=True)
 class OpenCVConfig:
     device: int | str = 0
-    width: int = 1920
-    height: int = 1080
+    width: PositiveInt = 1920
+    height: PositiveInt = 1080
     fourcc: str = "MJPG"
-    exposure: float | None = 156.0  # V4L2 exposure_time_absolute units (100 us) with auto exposure off
+    exposure: Positive | None = 156.0  # V4L2 exposure_time_absolute units (100 us) with auto exposure off
     autofocus: bool = False
     focus: float | None = None
-    warmup_frames: int = 3  # the C922 returns a few dark frames after opening
-    timeout_s: float = 5.0
+    warmup_frames: NonNegativeInt = 3  # the C922 returns a few dark frames after opening
+    timeout_s: Positive = 5.0
 
 
 class OpenCVCamera:
@@ -120,10 +121,10 @@ class OpenCVCamera:
 @dataclass(frozen=True)
 class PylonConfig:
     serial: str | None = None  # None: the first camera pylon finds
-    exposure_us: float = 5000.0
+    exposure_us: Positive = 5000.0
     gain_db: float = 0.0
     pixel_format: str = "Mono8"
-    timeout_ms: int = 2000
+    timeout_ms: PositiveInt = 2000
 
 
 class PylonCamera:

@@ -39,6 +39,7 @@ from typing import Any, Protocol
 
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import DeviceError, Job, TighteningResult, failed_job
+from screwdrive.spec.schema import NonNegative, Positive, PositiveInt
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +81,7 @@ class LineParser:
 @dataclass(frozen=True)
 class KolverSerialConfig:
     port: str = "/dev/ttyUSB0"
-    baudrate: int = 9600
+    baudrate: PositiveInt = 9600
     bytesize: int = 8
     parity: str = "N"
     stopbits: float = 1
@@ -90,10 +91,10 @@ class KolverSerialConfig:
     ack_format: str | None = DEFAULT_ACK_FORMAT
     commands: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_COMMANDS))
     line_ending: str = "\n"  # what ends a received line (\r is stripped too)
-    ack_timeout_s: float = 2.0
-    result_timeout_s: float = 30.0
-    connect_timeout_s: float = 3.0  # how long a command waits for a port that is still opening
-    reopen_s: float = 1.0
+    ack_timeout_s: Positive = 2.0
+    result_timeout_s: Positive = 30.0
+    connect_timeout_s: Positive = 3.0  # how long a command waits for a port that is still opening
+    reopen_s: Positive = 1.0
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> KolverSerialConfig:
@@ -364,9 +365,9 @@ class KolverIOConfig:
     ok: IoPin = IoPin("tool", 0)
     nok: IoPin = IoPin("tool", 1)
     program_bits: tuple[IoPin, ...] = ()  # binary-coded program, least significant bit first
-    result_timeout_s: float = 30.0
-    settle_s: float = 0.1  # program bits stable before start
-    poll_s: float = 0.02
+    result_timeout_s: Positive = 30.0
+    settle_s: NonNegative = 0.1  # program bits stable before start
+    poll_s: Positive = 0.02
     arm: str = "arm"  # the device whose I/O is used
 
     @classmethod

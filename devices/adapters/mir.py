@@ -3,16 +3,26 @@
 Protocol calls <-> :class:`screwdrive.devices.interfaces.MobileBase`:
 
 - ``navigate(goal)``  -> ``GET /missions`` (name -> guid, cached), ``PUT /status {"state_id": 3}`` if
-  paused, ``POST /mission_queue {"mission_id": guid}``, then ``GET /mission_queue/{id}`` every
-  ``poll_s`` until ``Done`` (succeeded) or ``Aborted`` (failed, with the robot's error text).
+  paused by our own ``stop()`` (never after an emergency stop), ``POST /mission_queue {"mission_id":
+  guid}``, then ``GET /mission_queue/{id}`` every ``poll_s`` until ``Done`` (succeeded) or
+  ``Aborted`` (failed, with the robot's error text).
 - ``dock(marker)``    -> the same with the cell file's ``dock_mission`` and a mission parameter
   ``{"id": dock_parameter, "value": marker}``: on a MiR, docking is a mission whose docking
   action has the marker as a parameter.
 - ``undock()``        -> the ``undock_mission``.
 - ``stop()``          -> ``PUT /status {"state_id": 4}`` (pause).
-- ``clear_error()``   -> ``PUT /status {"clear_error": true}`` then ready (only if a tree asks).
+- ``clear_error()``   -> ``PUT /status {"clear_error": true}`` then ready (only if a tree asks; refused
+  after an emergency stop).
 - ``state()``/``pose()`` read the last ``GET /status`` of a background poller (``state_id``,
   ``position {x, y, orientation deg}``, ``errors``); they never touch the network.
+
+Emergency stops are not scanner stops. State 10 is reported as ``stop="estop"``, and the adapter
+latches it: after the button is released the base stays ``estop`` (``estop_released``) until the
+robot itself reports it is back in operation (Ready, Completed, Docked, or running a mission
+someone started on it), because on a MiR the reset after an e-stop is a person's act on the robot.
+While latched the adapter refuses to queue missions and never sends ``{"state_id": 3}``: it must not
+clear an e-stop by itself. The latch lives in this process; an adapter started after the release
+sees only what the robot reports (which, per MiR, still needs its reset before it moves).
 
 All HTTP goes through ``http.client`` with a timeout on every request, on the adapter's worker
 threads. Authorization is ``Basic base64(user:sha256hex(password))`` as the MiR expects.
@@ -35,6 +45,7 @@ import numpy as np
 
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import BaseState, DeviceError, Job, failed_job
+from screwdrive.spec.schema import Port, Positive
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +57,9 @@ STATE_MODES: dict[int, str] = {
     7: "ready", 8: "docked", 9: "docking", 10: "emergency_stop", 11: "manual_control", 12: "error",
 }
 READY, PAUSE, EMERGENCY_STOP, ERROR = 3, 4, 10, 12
+# States a MiR reaches only once it is back in operation: seeing one ends an e-stop latch. Pause,
+# Error, Aborted and ManualControl do not: a released, unreset e-stop may show as any of them.
+OPERATING_STATES: frozenset[int] = frozenset({3, 5, 7, 8, 9})
 
 
 @dataclass(frozen=True)
@@ -53,19 +67,19 @@ class MirConfig:
     """Cell-file settings of a ``mir_rest`` base."""
 
     host: str = "192.168.12.20"
-    port: int = 80
+    port: Port = 80
     user: str = "distributor"
     password: str | None = None
     password_sha256: str | None = None  # give the hash instead of the password to keep it out of files
     password_env: str | None = None  # or read the password from this environment variable
-    timeout_s: float = 2.0  # every HTTP request
-    poll_s: float = 0.25  # status poller and mission polling period
-    mission_timeout_s: float = 300.0
+    timeout_s: Positive = 2.0  # every HTTP request
+    poll_s: Positive = 0.25  # status poller and mission polling period
+    mission_timeout_s: Positive = 300.0
     missions: dict[str, str] = field(default_factory=dict)  # goal name -> mission name (default: same)
     dock_mission: str = "Dock"
     dock_parameter: str = "marker"
     undock_mission: str = "Undock"
-    stale_s: float = 3.0  # status older than this while polls fail -> queries raise
+    stale_s: Positive = 3.0  # status older than this while polls fail -> queries raise
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MirConfig:
@@ -164,6 +178,7 @@ class MirBase:
         self._mission_ids: dict[str, str] = {}
         self._at_goal: str | None = None
         self._docked: str | None = None
+        self._estop_latched = False  # an e-stop was seen and the robot has not been back in operation since
         self._stop = threading.Event()
         self._poller = threading.Thread(target=self._poll_loop, name=f"screwdrive-{name}-status", daemon=True)
         self._poller.start()
@@ -184,11 +199,22 @@ class MirBase:
             with self._lock:
                 self._link_error = exc
             return None
+        sid = st.get("state_id")
         with self._lock:
             self._status, self._status_t, self._link_error = st, time.monotonic(), None
-            if st.get("state_id") == 8 and self._docked is None:
+            if sid == 8 and self._docked is None:
                 self._docked = "?"  # docked by someone else: we do not know the marker
+            if sid == EMERGENCY_STOP:
+                self._estop_latched = True
+            elif sid in OPERATING_STATES:
+                self._estop_latched = False  # reset on the robot (a person's act, never ours)
         return st
+
+    def _estop(self, sid: int) -> tuple[bool, bool]:
+        """(e-stop holds the base, its button is released) for the robot's state ``sid``."""
+        with self._lock:
+            latched = self._estop_latched
+        return sid == EMERGENCY_STOP or latched, sid != EMERGENCY_STOP and latched
 
     def _snapshot(self) -> dict:
         with self._lock:
@@ -213,9 +239,13 @@ class MirBase:
         errors = _describe_errors(st)
         with self._lock:
             at_goal, docked = self._at_goal, self._docked
-        return BaseState(mode=mode, at_goal=at_goal, docked_marker=docked,
-                         safety_stop=sid == EMERGENCY_STOP,
-                         message="; ".join(x for x in (f"{text} (state {sid})", errors) if x))
+        estop, released = self._estop(sid)
+        # The MiR's REST status has no scanner-field state (its scanners slow or pause the robot
+        # without a state of their own), so the only stop this adapter can report is the e-stop.
+        hint = "emergency stop released: reset the robot on the robot before it moves" if released else ""
+        return BaseState(mode=mode, at_goal=at_goal, docked_marker=docked, safety_stop=estop,
+                         message="; ".join(x for x in (f"{text} (state {sid})", errors, hint) if x),
+                         stop="estop" if estop else None, estop_released=released)
 
     def pose(self) -> np.ndarray:
         st = self._snapshot()
@@ -258,6 +288,11 @@ class MirBase:
         job = ThreadJob(self.name, "clear error", self._worker)
 
         def work(j: ThreadJob) -> None:
+            st = self.refresh() or self._snapshot()
+            if self._estop(int(st.get("state_id", 0)))[0]:
+                j.fail("emergency_stop", "emergency stop: release it and reset the robot on the robot; "
+                                         "the adapter does not clear an e-stop")
+                return
             self.http.request("PUT", "/status", {"clear_error": True})
             self.http.request("PUT", "/status", {"state_id": READY})
             st = self.refresh() or {}
@@ -313,7 +348,12 @@ class MirBase:
                 st = self._snapshot()
             sid = st.get("state_id")
             if sid == EMERGENCY_STOP:
-                j.fail("emergency_stop", f"{what}: base is in emergency stop; release it, then clear")
+                j.fail("emergency_stop", f"{what}: base is in emergency stop; release it, then reset it on the robot")
+                return
+            if self._estop(int(sid or 0))[0]:
+                # Released but not reset: sending "ready" here would restart the robot by itself.
+                j.fail("emergency_stop", f"{what}: emergency stop released but not reset; reset the robot on the "
+                                         f"robot (it then reports Ready) before it moves")
                 return
             if sid == ERROR:
                 j.fail("fault", f"{what}: base is in error: {_describe_errors(st) or st.get('state_text')}")

@@ -43,6 +43,7 @@ from scipy.spatial.transform import Rotation
 
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import ArmSafety, DeviceError, Job, failed_job
+from screwdrive.spec.schema import NonNegative, Port, Positive, PositiveInt
 
 log = logging.getLogger(__name__)
 
@@ -100,20 +101,20 @@ class UrConfig:
     host: str = "192.168.1.10"
     frequency: float = -1.0  # RTDE frequency; -1: the controller's default (500 Hz on e-Series)
     tcp: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # controller TCP, UR pose; zero = flange
-    payload_kg: float | None = None
+    payload_kg: NonNegative | None = None
     payload_cog: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    dashboard_port: int = 29999
+    dashboard_port: Port = 29999
     dashboard_recovery: bool = True  # may unlock_protective_stop() use the dashboard at all
-    dashboard_timeout_ms: int = 2000
-    max_speed_l: float = 0.25  # m/s; faster moves are refused, not clipped (a tree bug, not a wish)
-    max_speed_j: float = 1.05  # rad/s
-    stop_deceleration: float = 2.0  # m/s^2 for stopL
-    position_tolerance_m: float = 0.0005
-    joint_tolerance_rad: float = 0.002
-    move_timeout_s: float = 60.0
-    poll_s: float = 0.02
-    reconnect_s: float = 2.0
-    unlock_wait_s: float = 5.0  # the controller refuses an unlock earlier than 5 s after the stop
+    dashboard_timeout_ms: PositiveInt = 2000
+    max_speed_l: Positive = 0.25  # m/s; faster moves are refused, not clipped (a tree bug, not a wish)
+    max_speed_j: Positive = 1.05  # rad/s
+    stop_deceleration: Positive = 2.0  # m/s^2 for stopL
+    position_tolerance_m: Positive = 0.0005
+    joint_tolerance_rad: Positive = 0.002
+    move_timeout_s: Positive = 60.0
+    poll_s: Positive = 0.02
+    reconnect_s: Positive = 2.0
+    unlock_wait_s: NonNegative = 5.0  # the controller refuses an unlock earlier than 5 s after the stop
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> UrConfig:

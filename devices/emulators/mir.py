@@ -10,10 +10,17 @@ multiplied by ``speedup`` so tests finish quickly. Missions: one per goal (named
 
 Fault switches (constructor, :meth:`MirEmulator.set_faults`, or unauthenticated
 ``POST /_emulator/faults`` with a JSON object — an emulator-only endpoint, not MiR's):
-``emergency_stop`` (state 10 while true; paused with an error after release), ``abort_next``
+``emergency_stop`` (the button: state 10 while true; after release paused with an error until the
+robot is reset, see below), ``abort_next``
 (the next N missions abort part-way), ``http_500`` (the next N API requests answer 500),
 ``delay_s`` (every API reply waits this long), ``error_state`` (state 12 with an error until
 ``PUT /status {"clear_error": true}``).
+
+An emergency stop is not a scanner stop: once released, the robot stays paused with the error and
+refuses ``PUT /status {"state_id": 3}`` and ``clear_error`` until it is reset on the robot. That reset
+is a person's act, so the API has no call for it; the emulator offers :meth:`MirEmulator.reset` and
+the emulator-only ``POST /_emulator/reset`` (refused while the button is still pressed), after
+which the robot is Ready.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import threading
 import time
 import uuid
 from base64 import b64encode
+from collections import deque
 from dataclasses import asdict, dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -74,6 +82,7 @@ class _Robot:
         self.x = self.y = self.th = 0.0
         self.state_id = 3
         self.errors: list[dict] = []
+        self.estop_reset_needed = False  # released e-stop, not reset on the robot yet
         self.queue: list[dict] = []
         self.next_id = 1
         self.current: dict | None = None  # the executing entry, with its motion plan
@@ -88,10 +97,12 @@ class _Robot:
         if self.faults.emergency_stop:
             if self.state_id != 10:
                 self.state_id = 10
+                self.estop_reset_needed = True
                 self.errors = [{"code": 10, "description": "Emergency stop button pressed", "module": "Safety"}]
             return
-        if self.state_id == 10:  # released: the robot waits paused with the error until cleared/ready
+        if self.state_id == 10:  # released: the robot waits paused with the error until reset on the robot
             self.state_id = 4
+            self.errors = [{"code": 10, "description": "Emergency stop released: reset required", "module": "Safety"}]
         if self.faults.error_state and self.state_id != 12:
             self.state_id = 12
             self.errors = [{"code": 7012, "description": "Motor controller fault", "module": "Motors"}]
@@ -152,6 +163,17 @@ class _Robot:
             self.current = None
         self.state_id = state_id
 
+    def reset(self) -> bool:
+        """The operator resets the robot after an e-stop (on the robot): Ready again, or Pause if a
+        mission is still queued as executing. False while the button is still pressed."""
+        if self.faults.emergency_stop or self.state_id == 10:
+            return False
+        if self.estop_reset_needed:
+            self.estop_reset_needed = False
+            self.errors = []
+            self.state_id = 4 if self.current is not None else 3
+        return True
+
     # -- API views -----------------------------------------------------------------------------
     def status(self) -> dict:
         cur = self.current
@@ -181,10 +203,19 @@ class MirEmulator(Served):
         self.robot = _Robot(goals or DEFAULT_GOALS, markers or DEFAULT_MARKERS, speed_m_s, dock_s, speedup)
         self.lock = threading.Lock()
         self.requests = 0
+        # (method, API path, JSON body) of the latest authenticated requests, for tests to check
+        # what a client sent (e.g. that it never set an e-stopped robot ready); bounded for long runs.
+        self.calls: deque[tuple[str, str, Any]] = deque(maxlen=2000)
         if faults:
             self.set_faults(**faults)
         self._serving = BackgroundServer(_make_handler(self), host, port, name="mir-emulator",
                                          server_class=ThreadingHTTPServer)
+
+    def reset(self) -> bool:
+        """The operator's reset on the robot after an e-stop (see the module docstring)."""
+        with self.lock:
+            self.robot.advance()
+            return self.robot.reset()
 
     def set_faults(self, **kw: Any) -> MirFaults:
         with self.lock:
@@ -195,6 +226,13 @@ class MirEmulator(Served):
 
     # -- request handling (called from handler threads) ----------------------------------------
     def handle(self, method: str, path: str, headers: Any, body: bytes) -> tuple[int, Any]:
+        if path.startswith("/_emulator/reset") and method == "POST":
+            done = self.reset()
+            with self.lock:
+                status = self.robot.status()
+            if not done:
+                return 409, {"error_code": "409", "error_human": "Cannot reset: the emergency stop is still pressed"}
+            return 200, status
         if path.startswith("/_emulator/faults"):
             if method == "POST":
                 try:
@@ -221,6 +259,7 @@ class MirEmulator(Served):
                 data = json.loads(body) if body else None
             except ValueError:
                 return 400, {"error_code": "400", "error_human": "Body is not valid JSON"}
+            self.calls.append((method, path, data))
             return self._route(method, path, data)
 
     def _route(self, method: str, path: str, data: Any) -> tuple[int, Any]:
@@ -233,6 +272,9 @@ class MirEmulator(Served):
             if data.get("clear_error"):
                 if r.state_id == 10:
                     return 400, {"error_code": "400", "error_human": "Cannot clear errors in emergency stop"}
+                if r.estop_reset_needed:
+                    return 400, {"error_code": "400",
+                                 "error_human": "Emergency stop released but not reset: reset it on the robot"}
                 r.faults.error_state = False
                 r.errors = []
                 if r.state_id == 12:
@@ -244,6 +286,9 @@ class MirEmulator(Served):
                 if r.state_id in (10, 12):
                     return 400, {"error_code": "400",
                                  "error_human": f"Robot is in {STATE_TEXT[r.state_id]}, cannot change state"}
+                if sid == 3 and r.estop_reset_needed:
+                    return 400, {"error_code": "400",
+                                 "error_human": "Emergency stop released but not reset: reset it on the robot"}
                 if sid == 4:
                     r.state_id = 4
                 elif r.state_id == 4:

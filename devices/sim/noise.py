@@ -14,7 +14,7 @@ from typing import Any, Literal
 import numpy as np
 
 from screwdrive.spec import schema
-from screwdrive.spec.schema import LDict, Mark, Problem, SpecError
+from screwdrive.spec.schema import LDict, Mark, NonNegative, Positive, Problem, SpecError
 
 DEFAULT_PROFILE = Path(__file__).resolve().parent / "noise_profile.yaml"
 
@@ -23,7 +23,7 @@ DEFAULT_PROFILE = Path(__file__).resolve().parent / "noise_profile.yaml"
 class Spread:
     """A random quantity: ``normal`` (scale = sigma) or ``uniform`` (scale = half-width), plus mean."""
 
-    scale: float
+    scale: NonNegative
     source: str
     dist: Literal["normal", "uniform"] = "normal"
     mean: float = 0.0
@@ -40,7 +40,25 @@ class Spread:
 
 @dataclass(frozen=True)
 class Value:
+    """A number with its source; finite, and of either sign unless a model says otherwise."""
+
     value: float
+    source: str
+
+
+@dataclass(frozen=True)
+class PositiveValue(Value):
+    """A number that must be > 0: a speed, a size, a duration the twin divides by or waits for."""
+
+    value: Positive
+    source: str
+
+
+@dataclass(frozen=True)
+class NonNegativeValue(Value):
+    """A number that must be >= 0: a noise level, an overhead, a fraction."""
+
+    value: NonNegative
     source: str
 
 
@@ -65,8 +83,8 @@ class DockingNoise:
 class ArmNoise:
     repeatability_mm: Spread
     repeatability_deg: Spread
-    max_tcp_speed_m_s: Value
-    max_joint_speed_rad_s: Value
+    max_tcp_speed_m_s: PositiveValue
+    max_joint_speed_rad_s: PositiveValue
 
 
 @dataclass(frozen=True)
@@ -81,15 +99,15 @@ class CalibrationNoise:
 
 @dataclass(frozen=True)
 class ArmCameraModel:
-    width: Value
-    height: Value
-    pixel_um: Value
-    focal_mm: Value
-    read_noise_e: Value
-    full_well_e: Value
-    blur_sigma_px: Value
-    vignetting: Value
-    frame_time_s: Value
+    width: PositiveValue
+    height: PositiveValue
+    pixel_um: PositiveValue
+    focal_mm: PositiveValue
+    read_noise_e: NonNegativeValue
+    full_well_e: PositiveValue
+    blur_sigma_px: NonNegativeValue
+    vignetting: NonNegativeValue
+    frame_time_s: PositiveValue
 
     @property
     def electrons_per_dn(self) -> float:
@@ -98,39 +116,39 @@ class ArmCameraModel:
 
 @dataclass(frozen=True)
 class StationCameraModel:
-    width: Value
-    height: Value
-    focal_px: Value
-    noise_sigma_dn: Value
-    blur_sigma_px: Value
-    vignetting: Value
-    light_gradient: Value
-    jpeg_quality: Value
-    frame_time_s: Value
+    width: PositiveValue
+    height: PositiveValue
+    focal_px: PositiveValue
+    noise_sigma_dn: NonNegativeValue
+    blur_sigma_px: NonNegativeValue
+    vignetting: NonNegativeValue
+    light_gradient: NonNegativeValue
+    jpeg_quality: PositiveValue
+    frame_time_s: PositiveValue
 
 
 @dataclass(frozen=True)
 class BaseModel:
-    nav_speed_m_s: Value
-    nav_overhead_s: Value
+    nav_speed_m_s: PositiveValue
+    nav_overhead_s: NonNegativeValue
     docking_s: Spread
-    undock_s: Value
+    undock_s: NonNegativeValue
 
 
 @dataclass(frozen=True)
 class ScrewdriverModel:
     tighten_time_s: Spread
-    target_torque_nm: Value
+    target_torque_nm: PositiveValue
     final_angle_deg: Spread
-    torque_noise_nm: Value
-    engagement_mm: Value
-    contact_window_mm: Value
-    program_select_s: Value
+    torque_noise_nm: NonNegativeValue
+    engagement_mm: PositiveValue
+    contact_window_mm: PositiveValue
+    program_select_s: NonNegativeValue
 
 
 @dataclass(frozen=True)
 class WorkstationModel:
-    lights_s: Value
+    lights_s: NonNegativeValue
 
 
 @dataclass(frozen=True)

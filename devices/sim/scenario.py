@@ -12,6 +12,12 @@ null). Phases are detected from what the sim devices are doing, not from what th
 
 ``occurrence`` counts the starts of that phase (1 = the first time it starts).
 
+Stops come in kinds, each with its own recovery (docs/reliability.md, "Stop kinds and their
+recovery"): ``base_safety_stop`` is a scanner field (the base resumes by itself when it clears;
+``require_ack`` latches it until an ``operator_ack``); ``base_estop`` is the MiR's emergency stop
+(pressed at ``at``, released ``clear_after_s`` later, reset on the robot ``reset_after_s`` after the
+release); ``arm_protective_stop`` is the UR's latched protective stop.
+
 ``expect:`` (optional) says what a correct tree does under the scenario; ``screwdrive test`` and
 ``screwdrive.executive.testing.assertions.check`` compare a run with it. Without it a run must succeed with every
 hole OK (and, always, no double screw and no motion during a stop). The twin itself ignores it.
@@ -24,11 +30,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 from screwdrive.spec import schema
-from screwdrive.spec.schema import Mark, Problem, SpecError
+from screwdrive.spec.schema import Invalid, Mark, NonNegative, NonNegativeInt, Positive, PositiveInt, Problem, SpecError
 
 Phase = Literal["navigating", "docking", "arm_moving", "tightening", "capturing"]
-FaultKind = Literal["base_safety_stop", "arm_protective_stop", "device_drop", "device_slow", "nok", "glare",
-                    "extra_blob", "operator_ack"]
+FaultKind = Literal["base_safety_stop", "base_estop", "arm_protective_stop", "device_drop", "device_slow", "nok",
+                    "glare", "extra_blob", "operator_ack"]
 DEVICES = ("base", "arm", "screwdriver", "arm_camera", "workstation", "c1", "c2")
 NOK_CODES = ("TORQUE_LOW", "TORQUE_HIGH", "ANGLE_MAX", "ANGLE_MIN", "CROSS_THREAD", "NO_ENGAGE")
 
@@ -37,10 +43,10 @@ NOK_CODES = ("TORQUE_LOW", "TORQUE_HIGH", "ANGLE_MAX", "ANGLE_MIN", "CROSS_THREA
 class Trigger:
     """When a fault starts: at a virtual time, or ``delay_s`` after the n-th start of a phase."""
 
-    time: float | None = None
+    time: NonNegative | None = None
     phase: Phase | None = None
-    delay_s: float = 0.0
-    occurrence: int = 1
+    delay_s: NonNegative = 0.0
+    occurrence: PositiveInt = 1
 
     def __post_init__(self) -> None:
         if (self.time is None) == (self.phase is None):
@@ -57,15 +63,18 @@ class Fault:
 
     kind: FaultKind
     at: Trigger = field(default_factory=lambda: Trigger(time=0.0))
-    clear_after_s: float | None = None  # None: lasts for the rest of the run
+    clear_after_s: NonNegative | None = None  # None: lasts for the rest of the run
     device: str | None = None  # device_drop, device_slow
-    factor: float = 1.0  # device_slow: durations multiplied by this
+    factor: Positive = 1.0  # device_slow: durations multiplied by this
     hole: str | None = None  # nok, glare
-    attempts: int = 1  # nok: how many tightenings of that hole fail
+    attempts: int = 1  # nok: how many tightenings of that hole fail (>= 1: checked below, for nok only)
     code: str = "TORQUE_LOW"  # nok
     x_mm: float | None = None  # extra_blob, part frame on the screwing surface
     y_mm: float | None = None
     require_ack: bool = False  # base_safety_stop: stays stopped after clearance until operator_ack
+    # base_estop: the button is pressed at ``at`` and released ``clear_after_s`` later; a person
+    # resets the robot on the robot this long after the release (an e-stop never clears by itself).
+    reset_after_s: NonNegative | None = 0.0  # None: nobody resets it
 
     def __post_init__(self) -> None:
         k = self.kind
@@ -85,6 +94,11 @@ class Fault:
                 raise ValueError(f"nok code must be one of {', '.join(NOK_CODES)}; got {self.code!r}")
             if self.attempts < 1:
                 raise ValueError("nok attempts must be >= 1")
+        if k == "base_estop":
+            if self.reset_after_s is not None and self.reset_after_s < 0:
+                raise ValueError("reset_after_s must be >= 0 (or null: never reset)")
+        elif self.reset_after_s != 0.0:
+            raise ValueError(f"'reset_after_s' is used only by base_estop, not by {k}")
         if k == "extra_blob" and (self.x_mm is None or self.y_mm is None):
             raise ValueError("extra_blob needs x_mm and y_mm")
 
@@ -96,7 +110,7 @@ class PlacementOverride:
     roll_deg: float | None = None
     pitch_deg: float | None = None
     yaw_deg: float | None = None
-    height_mm: float | None = None
+    height_mm: float | None = None  # an offset from the nominal seat: either sign
     x_mm: float | None = None
     y_mm: float | None = None
 
@@ -122,16 +136,24 @@ class Expectation:
 
     status: Literal["success", "failure", "time_limit"] = "success"
     holes_ok: Literal["all"] | list[str] = "all"
-    nok: dict[str, int] = field(default_factory=dict)
-    attempts: dict[str, int] = field(default_factory=dict)
-    max_attempts: int | None = None  # no hole took more tightenings than this
-    safety_stops: int | None = None  # exact number of safety stops the tree saw
+    nok: dict[str, PositiveInt] = field(default_factory=dict)
+    attempts: dict[str, NonNegativeInt] = field(default_factory=dict)
+    max_attempts: PositiveInt | None = None  # no hole took more tightenings than this
+    safety_stops: NonNegativeInt | None = None  # exact number of safety stops the tree saw
     resumed: bool | None = None
-    max_ticks_to_halt: int = 1
-    max_time_s: float | None = None  # virtual seconds
+    max_ticks_to_halt: NonNegativeInt = 1
+    max_time_s: Positive | None = None  # virtual seconds
     reached: list[str] = field(default_factory=list)  # node names or paths ("Cell/Cycle/Every hole")
     not_reached: list[str] = field(default_factory=list)
     message: str | None = None  # a substring of the run's final message
+
+    def spec_check(self) -> list[Invalid]:
+        """The exact counts must fit inside the bound: an expectation no run can meet is a typo."""
+        if self.max_attempts is None:
+            return []
+        over = {h: n for h, n in {**self.nok, **self.attempts}.items() if n > self.max_attempts}
+        return [("max_attempts", f"max_attempts ({self.max_attempts}) must be >= every count in nok and attempts "
+                                 f"({over})")] if over else []
 
     def __post_init__(self) -> None:
         if any(n < 1 for n in self.nok.values()) or any(n < 0 for n in self.attempts.values()):
@@ -161,6 +183,11 @@ class Scenario:
     faults: list[Fault] = field(default_factory=list)
     expect: Expectation = field(default_factory=Expectation)  # what a correct tree does (default: succeed)
     source: str = ""
+
+    def spec_check(self) -> list[Invalid]:
+        """The name becomes part of a run folder's name (the harness, reports): it must stay one name."""
+        problem = schema.name_problem(self.name)
+        return [("name", f"name {problem}")] if problem else []
 
 
 def load_scenario(path: str | Path) -> Scenario:

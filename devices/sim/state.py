@@ -12,6 +12,11 @@ changes: after every tick in which anything physical changed, and at once, from 
 device, when a tightening starts or ends (``SimWorld.changed``), so a SIGKILL between the
 journal's "attempt started" and the next tick still finds the rundown on disk.
 
+One run at a time keeps the file: :class:`SimStateStore` holds its single-writer lock
+(``PATH.lock``, ``devices/writer_lock.py``) from attach to close, so a second run on the same
+twin is refused naming the holder; the lock dies with its process, so a crashed run's resume is
+never blocked.
+
 What physically happens when the PC dies (the twin's decisions, documented in the README):
 
 - **Platform and arm stop where they are** (UR: the RTDE control script's watchdog stops the arm
@@ -39,6 +44,7 @@ import numpy as np
 from screwdrive.devices.interfaces import TighteningResult
 from screwdrive.devices.sim.probe import require_twin_world, twin_world
 from screwdrive.devices.sim.world import AttemptTruth, Event, WorldStats
+from screwdrive.devices.writer_lock import WriterLock
 from screwdrive.spec.errors import UserError
 
 FORMAT = "screwdrive-sim-state"
@@ -235,7 +241,8 @@ def read_state(path: str | Path) -> dict:
 
 
 class SimStateStore:
-    """Keeps one cell's twin in step with its file: loads it at attach, saves on change."""
+    """Keeps one cell's twin in step with its file: loads it at attach, saves on change. Made by
+    :meth:`attach`, which takes the file's lock: a store without the lock writes nothing."""
 
     def __init__(self, path: str | Path, cell: Any):
         if twin_world(cell) is None:
@@ -244,23 +251,43 @@ class SimStateStore:
         self.loaded = False
         self.saves = 0
         self._last_body: str | None = None
+        self._lock: WriterLock | None = None
 
     @classmethod
     def attach(cls, path: str | Path, cell: Any) -> SimStateStore:
+        """Take the file's single-writer lock (held until :meth:`close`; two runs on one twin would
+        each seat the same screws), load the file when it exists, and keep it in step from now on."""
         store = cls(path, cell)
-        if store.path.exists():
-            try:
-                restore(cell, read_state(store.path))
-            except (KeyError, TypeError, ValueError) as exc:
-                raise SimStateError(f"{store.path}: damaged sim-state file ({type(exc).__name__}: {exc})") from None
-            except SimStateError as exc:
-                raise SimStateError(f"{store.path}: {exc}") from None
-            store.loaded = True
-        require_twin_world(cell).on_change.append(store.save_if_changed)
-        store.save_if_changed()
+        store._lock = WriterLock.acquire(store.path, "sim state")
+        try:
+            if store.path.exists():
+                try:
+                    restore(cell, read_state(store.path))
+                except (KeyError, TypeError, ValueError) as exc:
+                    raise SimStateError(f"{store.path}: damaged sim-state file ({type(exc).__name__}: {exc})") \
+                        from None
+                except SimStateError as exc:
+                    raise SimStateError(f"{store.path}: {exc}") from None
+                store.loaded = True
+            require_twin_world(cell).on_change.append(store.save_if_changed)
+            store.save_if_changed()
+        except BaseException:
+            store.close()
+            raise
         return store
 
+    def close(self) -> None:
+        """Stop keeping the file (a writer without the lock must not write) and release its lock."""
+        world = twin_world(self.cell)
+        if world is not None and self.save_if_changed in world.on_change:
+            world.on_change.remove(self.save_if_changed)
+        lock, self._lock = self._lock, None
+        if lock is not None:
+            lock.release()
+
     def save_if_changed(self) -> bool:
+        if self._lock is None:
+            return False
         state = snapshot(self.cell)
         t = state.pop("time")
         act = state.pop("activity")

@@ -26,6 +26,8 @@ from screwdrive.devices.sim.scenario import Fault, Scenario
 from screwdrive.perception.geometry import CameraIntrinsics, compose, invert, make_pose, pose_from_euler
 from screwdrive.perception.part import Part
 
+# The scenario fault kinds that are safety stops (counted in the safety figures, ended by an ack).
+STOP_FAULTS = ("base_safety_stop", "base_estop", "arm_protective_stop")
 STREAMS = ("placement", "docking", "calibration", "arm", "arm_camera", "c1", "c2", "screwdriver")
 INF = math.inf
 _V = TypeVar("_V")
@@ -243,7 +245,7 @@ class SimWorld:
     def _log_fault_start(self, fs: FaultState) -> None:
         f, start = fs.fault, fs.started_at
         self.log("fault", f.device or f.kind, f"{f.kind} from {start:.3f}s", t=start, kind_=f.kind)
-        if f.kind in ("base_safety_stop", "arm_protective_stop"):
+        if f.kind in STOP_FAULTS:
             self.stats.stop_times.append(start)
             if fs.end < INF:
                 self.stats.clear_times.append(fs.end)
@@ -276,8 +278,7 @@ class SimWorld:
 
     def operator_acked(self, t: float) -> bool:
         """An operator_ack at or before t, and after the latest stop that began at or before t."""
-        starts = [fs.started_at for k in ("base_safety_stop", "arm_protective_stop") for fs in self.faults_of(k)
-                  if fs.started_at <= t]
+        starts = [fs.started_at for k in STOP_FAULTS for fs in self.faults_of(k) if fs.started_at <= t]
         since = max(starts) if starts else -INF
         return any(since <= a <= t for a in self.ack_times())
 
@@ -289,14 +290,40 @@ class SimWorld:
         return None
 
     def base_halt_intervals(self) -> list[tuple[float, float]]:
-        """When the scanners hold the platform (and the arm): the field violation, and after it,
-        if the stop needs an operator's acknowledgement, until the first ack after clearance."""
+        """When the base's safety holds the platform (and the arm): a scanner field violation, and
+        after it, if the stop needs an operator's acknowledgement, until the first ack after
+        clearance; an emergency stop from its press until the robot is reset (not merely released)."""
         out: list[tuple[float, float]] = []
         for fs in self.faults_of("base_safety_stop"):
             end = fs.end
             if fs.fault.require_ack and end < INF:
                 end = next((a for a in self.ack_times() if a >= end), INF)
             out.append((fs.started_at, end))
+        out.extend((pressed, reset) for pressed, _, reset in self.base_estops())
+        return out
+
+    def base_estops(self) -> list[tuple[float, float, float]]:
+        """(pressed, released, reset on the robot) of each triggered base e-stop; INF: not yet/never."""
+        out: list[tuple[float, float, float]] = []
+        for fs in self.faults_of("base_estop"):
+            released, after = fs.end, fs.fault.reset_after_s
+            out.append((fs.started_at, released, INF if after is None else released + after))
+        return out
+
+    def base_estop(self, t: float) -> tuple[bool, bool]:
+        """(an e-stop holds the base at t, its button is released): held from the press until the
+        reset on the robot, released from the release on."""
+        held = [(pressed, released) for pressed, released, reset in self.base_estops() if pressed <= t < reset]
+        return bool(held), bool(held) and all(released <= t for _, released in held)
+
+    def estop_hold_intervals(self) -> list[tuple[float, float]]:
+        """When the cell's rule forbids motion after a base e-stop: from the press until the robot is
+        reset and an operator has acknowledged after the release, whichever comes later. A motion
+        command before that is motion during a stop, even if the reset robot would obey it."""
+        out: list[tuple[float, float]] = []
+        for pressed, released, reset in self.base_estops():
+            ack = next((a for a in self.ack_times() if a >= released), INF)
+            out.append((pressed, max(reset, ack)))
         return out
 
     def base_halted(self, t: float) -> bool:
@@ -346,7 +373,8 @@ class SimWorld:
         return bool(self.active("arm_protective_stop", t))
 
     def any_stop(self, t: float) -> bool:
-        return self.base_halted(t) or self.protective_stop_latched(t)
+        return (self.base_halted(t) or self.protective_stop_latched(t)
+                or any(a <= t < b for a, b in self.estop_hold_intervals()))
 
     def motion_command(self, device: str, command: str, t: float) -> None:
         """Every motion command passes here so commands issued during a stop are counted."""

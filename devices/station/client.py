@@ -12,6 +12,7 @@ from typing import Any
 
 from screwdrive.devices.adapters.worker import ThreadJob, Worker
 from screwdrive.devices.interfaces import DeviceError, Frame, Job
+from screwdrive.devices.station import settings
 from screwdrive.devices.station.protocol import (
     CLOSING_ERRORS,
     MAX_REPLY,
@@ -24,21 +25,36 @@ from screwdrive.devices.station.protocol import (
     send_frame,
 )
 from screwdrive.perception.geometry import CameraIntrinsics
+from screwdrive.spec.schema import Port, Positive, PositiveInt
 
 
 @dataclass(frozen=True)
 class StationConfig:
-    """The cell file's ``options:`` of a ``station_tcp`` workstation."""
+    """The cell file's ``options:`` of a ``station_tcp`` workstation, each checked for its type and
+    range when the cell is loaded (a ``timeout_s: 0`` or a ``port: 0`` would otherwise surface
+    only as a puzzling network error in the middle of a cycle)."""
 
     host: str = "192.168.12.30"
-    port: int = 5700
+    port: Port = 5700
     token: str = ""
     token_env: str | None = None  # read the token from this environment variable (keeps it out of files)
-    timeout_s: float = 3.0  # connect and every request
-    capture_timeout_s: float = 10.0
-    status_poll_s: float = 0.5
-    max_reply: int = MAX_REPLY
+    timeout_s: Positive = 3.0  # connect and every request
+    capture_timeout_s: Positive = 10.0
+    status_poll_s: Positive = 0.5
+    max_reply: PositiveInt = MAX_REPLY
     cameras: dict[str, dict] = field(default_factory=dict)  # name -> {intrinsics: {...}} (cell file)
+
+    def __post_init__(self) -> None:
+        w = "station_tcp"
+        settings.text(w, "host", self.host)
+        settings.integer(w, "port", self.port, 1, 65535)
+        if self.token != "":  # empty: refused by the client, with where to set it
+            settings.token_text(w, "token", self.token)
+        settings.optional_text(w, "token_env", self.token_env)
+        for key in ("timeout_s", "capture_timeout_s", "status_poll_s"):
+            settings.seconds(w, key, getattr(self, key))
+        settings.integer(w, "max_reply", self.max_reply, 1, 1 << 31)
+        settings.mapping(w, "cameras", self.cameras)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> StationConfig:
@@ -48,9 +64,11 @@ class StationConfig:
         unknown = set(d) - known - {"type"}
         if unknown:
             raise StationConfigError(f"station_tcp: unknown setting(s) {', '.join(sorted(unknown))}")
-        kw = {k: v for k, v in d.items() if k in known}
+        kw = {k: v for k, v in d.items() if k in known and v is not None}
         if kw.get("token_env") and not kw.get("token"):
-            kw["token"] = os.environ.get(kw["token_env"], "")
+            kw["token"] = os.environ.get(settings.text("station_tcp", "token_env", kw["token_env"]), "")
+        if "port" in kw:  # a quoted port (``port: "5700"``) always worked
+            kw["port"] = settings.integer("station_tcp", "port", kw["port"], 1, 65535)
         return cls(**kw)
 
 
@@ -86,11 +104,13 @@ class StationClient:
             try:
                 if self._sock is None:
                     self._sock = socket.create_connection((self.cfg.host, self.cfg.port), timeout=self.cfg.timeout_s)
-                self._sock.settimeout(timeout_s or self.cfg.timeout_s)
+                wait_s = timeout_s or self.cfg.timeout_s
+                self._sock.settimeout(wait_s)
                 rid = self._next_id
                 self._next_id += 1
                 send_frame(self._sock, request(rid, self.cfg.token, op, args))
-                reply = recv_frame(self._sock, self.cfg.max_reply)
+                # the whole reply within the timeout too, not just each piece of it
+                reply = recv_frame(self._sock, self.cfg.max_reply, within_s=wait_s)
             except ConnectionRefusedError:
                 self._drop()
                 raise DeviceError(self.name, "unreachable", f"connection refused at {where}: is `screwdrive station "

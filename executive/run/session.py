@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,20 +33,26 @@ if TYPE_CHECKING:  # a type only: the twin's scenario module loads when a run na
 DEFAULT_CELL = "cells/sim.yaml"
 
 
-def resolve_tree_path(arg: str | Path) -> Path:
+def resolve_tree_path(arg: str | Path, folder: str = "") -> Path:
     """A file given as a path, or as the name of a shipped one (``assembly_object_1``,
-    ``cells/emulated``, ``scenarios/nok_retry``)."""
+    ``cells/emulated``, ``scenarios/nok_retry``); with ``folder`` (``"scenarios"``, ``"cells"``) a
+    bare name is looked up in that shipped folder too (``--scenario nok_retry``)."""
     p = Path(arg)
     if p.exists():
         return p
-    for candidate in (trees_root() / p, trees_root() / f"{p}.yaml"):
-        if candidate.is_file():
-            return candidate
+    roots = [trees_root()] + ([trees_root() / folder] if folder else [])
+    for root in roots:
+        for candidate in (root / p, root / f"{p}.yaml"):
+            if candidate.is_file():
+                return candidate
     return p  # the loader reports "file not found" at this path
 
 
 def default_out_dir(variant: str, seed: int) -> Path:
-    return Path("runs") / f"{variant}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
+    """runs/<variant>-<time>-s<seed>, always one folder inside runs/: the loader refuses variant names
+    with separators, and this keeps a name that reached here another way (a Python caller) inside too."""
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", variant).lstrip(".") or "variant"
+    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-s{seed}"
 
 
 @dataclass
@@ -96,9 +103,10 @@ class Session:
         """Record the cycle's end in the journal and release threads and files."""
         if not self.nothing_to_resume:
             self.journal.finish_cycle(status, message)
-        self.journal.close()
-        if self.sim_state is not None:  # the twin's last physical state on disk
+        if self.sim_state is not None:  # the twin's last physical state on disk, then its lock released
             self.sim_state.save()
+            self.sim_state.close()
+        self.journal.close()  # released last, as it was taken first: a next run finds both free
         self.cell.close()
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
@@ -106,7 +114,7 @@ class Session:
 
 def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
     if cell_arg:
-        return resolve_tree_path(cell_arg)
+        return resolve_tree_path(cell_arg, "cells")
     return variant.cell or trees_root() / DEFAULT_CELL
 
 
@@ -164,28 +172,36 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
     if scenario is not None and not _is_scenario(scenario):
         from screwdrive.devices.sim.scenario import load_scenario
 
-        scenario = load_scenario(resolve_tree_path(scenario))
+        scenario = load_scenario(resolve_tree_path(scenario, "scenarios"))
     the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
     part = part or the_cell.part
-    store = None
-    if sim_state is not None:  # load the twin's physical state (crash persistence)
-        from screwdrive.devices.sim.state import SimStateStore
-
-        store = SimStateStore.attach(sim_state, the_cell)
     out = Path(out_dir) if out_dir else None
     journal_path = Path(journal) if journal else ((out or default_out_dir(variant.variant, seed)) / "journal.sqlite")
+    # The journal first: its single-writer lock refuses a second run on the same cycle before that
+    # run has read (or written) anything, the twin's state included. Both stay locked until close.
     jr = Journal(journal_path, clock)
-    resumed = nothing_to_resume = False
-    if resume:
-        resumed = jr.resume_cycle(variant.variant) is not None
-        last = jr.last_cycle()
-        # The last cycle already finished (a crash after its end was committed): a resume has
-        # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
-        if not resumed and last is not None and last.status == "success":
-            nothing_to_resume = True
-            jr.cycle_id = last.id
-    if not resumed and not nothing_to_resume:
-        jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
+    store = None
+    try:
+        if sim_state is not None:  # load the twin's physical state (crash persistence)
+            from screwdrive.devices.sim.state import SimStateStore
+
+            store = SimStateStore.attach(sim_state, the_cell)
+        resumed = nothing_to_resume = False
+        if resume:
+            resumed = jr.resume_cycle(variant.variant) is not None
+            last = jr.last_cycle()
+            # The last cycle already finished (a crash after its end was committed): a resume has
+            # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
+            if not resumed and last is not None and last.status == "success":
+                nothing_to_resume = True
+                jr.cycle_id = last.id
+        if not resumed and not nothing_to_resume:
+            jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
+    except BaseException:  # a refused run must not keep the files locked
+        jr.close()
+        if store is not None:
+            store.close()
+        raise
     executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
     ctx = Context(clock=clock, cell=the_cell, part=part, record=jr, variant=variant.variant,
                   settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell),

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from screwdrive.executive.cli.args import seed as seed_arg
+
 EXIT_OK = 0
 
 
@@ -33,7 +35,7 @@ def add_parser(bench_subparsers) -> argparse.ArgumentParser:
         description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=100, help="registration trials per case (default 100)")
     p.add_argument("--images", type=int, default=8, help="arm and station images rendered (default 8)")
-    p.add_argument("--seed", type=int, default=1, help="seed of everything random (default 1)")
+    p.add_argument("--seed", type=seed_arg, default=1, help="seed of everything random (default 1)")
     p.add_argument("--part", default=None, help="part file (default: trees/parts/assembly_object_1.yaml)")
     p.add_argument("--model", default=None, help="YOLO-seg ONNX model to time (default: a stand-in)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")

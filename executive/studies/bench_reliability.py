@@ -12,6 +12,8 @@
 
 The crash torture figures come from ``python -m screwdrive.executive.studies.torture``; bad-input figures from
 ``tests/reliability`` (its corpus and the hypothesis runs) — see executive/RELIABILITY_README_SECTION.md.
+- **adversarial**: hostile inputs (mutated files, flags, hostile files, images, journals) run as
+  real ``screwdrive`` subprocesses under a hang limit; see ``executive/studies/adversarial``.
 """
 
 from __future__ import annotations
@@ -251,6 +253,10 @@ def fault_matrix(full: bool = True, log=None) -> dict:
 
 # -- CLI --------------------------------------------------------------------------------------
 def cmd_bench_reliability(args: argparse.Namespace) -> int:
+    if args.what == "adversarial":  # its own report: a table of outcome kinds per input category
+        from screwdrive.executive.studies.adversarial.run import cmd_adversarial
+
+        return cmd_adversarial(args)
     log = None if args.json else (lambda m: print(m, file=sys.stderr))
     out: dict = {}
     t0 = time.perf_counter()
@@ -265,10 +271,21 @@ def cmd_bench_reliability(args: argparse.Namespace) -> int:
 
 
 def add_parser(bench_subparsers) -> None:
+    from screwdrive.executive.cli.args import positive_float, positive_int
+
     p = bench_subparsers.add_parser("reliability", help="safety-stop campaign and device fault matrix on the twin",
                                     description=__doc__.split("\n\n")[0])
-    p.add_argument("what", nargs="?", choices=("safety", "faults", "all"), default="all")
+    p.add_argument("what", nargs="?", choices=("safety", "faults", "all", "adversarial"), default="all",
+                   help="all = safety + faults; adversarial: hostile inputs against the command line "
+                        "(executive/studies/adversarial)")
     p.add_argument("--seeds", type=int, default=300, help="safety scenarios (one cycle each, ~1 s)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    adv = p.add_argument_group("adversarial")
+    adv.add_argument("--cases", type=positive_int, default=10, help="cases per input category (default 10)")
+    adv.add_argument("--seed", type=int, default=0, help="seed of the case generators (default 0)")
+    adv.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",
+                     help="hang limit of each command, wall seconds; killed beyond it (default 60)")
+    adv.add_argument("--jobs", type=positive_int, default=1, help="commands run at once (default 1)")
+    adv.add_argument("--keep", metavar="DIR", help="write the cases into DIR (a new folder) and keep them")
     p.set_defaults(func=cmd_bench_reliability)

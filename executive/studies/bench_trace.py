@@ -16,6 +16,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.trees import trees_root
 
 DEFAULT_TREES = ("assembly_object_1", "demo")
@@ -113,7 +114,7 @@ def add_parser(bench_subparsers) -> argparse.ArgumentParser:
                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tree", help=f"tree to run (default: {' if present, else '.join(DEFAULT_TREES)})")
     p.add_argument("--repeats", type=int, default=3, help="runs each way, alternating (default 3)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg, default=0)
     p.add_argument("--max-ticks", type=int, default=100_000, help="stop a run after this many ticks")
     p.add_argument("--keep", type=Path, metavar="RRD", help="keep the last traced run's recording here")
     p.add_argument("--json", action="store_true", help="one JSON object")

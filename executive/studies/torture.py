@@ -37,6 +37,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from screwdrive.executive.cli.args import seed as seed_arg
+
 JOURNAL_POINTS = ("start_attempt", "finish_attempt", "resume_cycle")
 
 
@@ -316,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m screwdrive.executive.studies.torture",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--tree", default="assembly_object_1")
-    p.add_argument("--seed", type=int, default=0, help="the twin's world seed")
+    p.add_argument("--seed", type=seed_arg, default=0, help="the twin's world seed")
     p.add_argument("--scenario", default=None)
     p.add_argument("--kills", type=int, default=30, help="random wall-delay kills")
     p.add_argument("--journal-points", type=int, default=3, help="kills right after a journal write")

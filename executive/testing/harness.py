@@ -193,7 +193,7 @@ class Screwdrive:
 
     def scenario(self, path: str | Path) -> Scenario:
         """Load (and validate) a scenario file, resolved like ``run``'s."""
-        return load_scenario(resolve_tree_path(_resolve(path, self.base_dir)))
+        return load_scenario(resolve_tree_path(_resolve(path, self.base_dir), "scenarios"))
 
     def run(self, tree: str | Path, *, seed: int = 0, scenario: str | Path | Scenario | None = None,
             set: dict[str, Any] | None = None, cell: str | None = None, record: bool | None = None,

@@ -1,17 +1,24 @@
 """Composites and py_trees' decorators as declared node types (the tree file's control flow).
 
-Every one builds the real py_trees class; nothing here ticks anything itself.
+Every one builds the real py_trees class; nothing here ticks anything itself, except ``retry``:
+py_trees' Retry with its failure count kept in the cycle's record (:class:`RecordedRetry`), since a
+count in memory would grant a fresh budget on every restart.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from collections.abc import Iterator
+from typing import Annotated, Any, Literal
 
-from py_trees import composites, decorators
-from py_trees.common import ComparisonExpression, OneShotPolicy, ParallelPolicy
+from py_trees import behaviour, composites, decorators
+from py_trees.common import Access, ComparisonExpression, OneShotPolicy, ParallelPolicy, Status
 
+from screwdrive.behaviours import keys
 from screwdrive.behaviours.basic import COMPARISONS, STATUSES
+from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
+from screwdrive.behaviours.screwing import ForEachHole
+from screwdrive.spec.schema import Invalid, PositiveInt, Range
 
 
 class MemoryParams(NodeParams):
@@ -24,7 +31,7 @@ class ParallelParams(NodeParams):
 
 
 class RetryParams(NodeParams):
-    attempts: int
+    attempts: PositiveInt
 
     def __post_init__(self) -> None:
         if self.attempts < 1:
@@ -32,7 +39,10 @@ class RetryParams(NodeParams):
 
 
 class RepeatParams(NodeParams):
-    times: int = -1  # -1: forever
+    times: Annotated[int, Range(ge=-1)] = -1  # -1: forever
+
+    def spec_check(self) -> list[Invalid]:
+        return [("times", "times must be -1 (forever) or >= 1, got 0")] if self.times == 0 else []
 
 
 class OneShotParams(NodeParams):
@@ -71,6 +81,79 @@ def _guard(name, child, p: GuardParams, ctx):
     return decorators.EternalGuard(name=name, child=child, condition=condition, blackboard_keys={p.key})
 
 
+class RecordedRetry(decorators.Retry):
+    """py_trees' Retry whose failures are counted in the cycle's record (``ctx.record``), so a
+    stopped and resumed run continues the count instead of starting a fresh budget.
+
+    The count is keyed by the node's path in the tree and, under ``for_each_hole``, the hole being
+    worked on (/holes/current): each hole has its own budget, and the same node of the same tree
+    file finds its count again after a restart. A budget already spent on entry fails at once
+    without ticking the child. A success sets the count back to 0: the budget is for failures in a
+    row, as in py_trees. A preemption (a safety stop, a halt) is not a failure and counts nothing.
+    """
+
+    def __init__(self, name: str, child: behaviour.Behaviour, num_failures: int, ctx: Context):
+        super().__init__(name=name, child=child, num_failures=num_failures)
+        self.ctx = ctx
+        self.bb = self.attach_blackboard_client(name=name)
+        self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
+        self.key = ""
+        self._spent = False
+
+    def counter_key(self) -> str:
+        """This node's identity in the record: ``retry:<path>`` plus ``[hole <id>]`` under for_each_hole."""
+        names, hole = [], ""
+        at: behaviour.Behaviour | None = self
+        while at is not None:
+            names.append(at.name)
+            if isinstance(at, ForEachHole) and self.bb.exists(keys.CURRENT_HOLE):
+                hole = str(self.bb.get(keys.CURRENT_HOLE))
+            at = at.parent
+        return f"retry:{'/'.join(reversed(names))}" + (f"[hole {hole}]" if hole else "")
+
+    def initialise(self) -> None:
+        self.key = self.counter_key()
+        self.failures = self.ctx.record.counter(self.key)
+        self._spent = self.failures >= self.num_failures
+
+    def tick(self) -> Iterator[behaviour.Behaviour]:
+        """py_trees' Decorator.tick, except that a child whose budget was spent before this entry
+        (by an earlier run of the same cycle) is not ticked: that would be one more try."""
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if not self._spent:
+            yield from self.decorated.tick()
+        new_status = self.update()
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+    def update(self) -> Status:
+        of = f"{self.failures} failure from {self.num_failures}"
+        if self._spent:
+            self.feedback_message = f"final failure [status: {of}, spent before this run]"
+            return Status.FAILURE
+        status = self.decorated.status
+        if status == Status.FAILURE:
+            # Recorded before the next try starts: a crash from here on cannot refund it.
+            self.failures = self.ctx.record.increment_counter(self.key)
+            of = f"{self.failures} failure from {self.num_failures}"
+            if self.failures < self.num_failures:
+                self.feedback_message = f"attempt failed [status: {of}]"
+                return Status.RUNNING
+            self.feedback_message = f"final failure [status: {of}]"
+            return Status.FAILURE
+        if status == Status.RUNNING:
+            self.feedback_message = f"running [status: {of}]"
+            return Status.RUNNING
+        if self.failures:
+            self.ctx.record.reset_counter(self.key)
+            self.failures = 0
+        self.feedback_message = f"succeeded [status: {of}]"
+        return Status.SUCCESS
+
+
 def _simple(cls: type):
     return lambda name, child, p, ctx: cls(name=name, child=child)
 
@@ -91,9 +174,10 @@ SPECS: list[NodeSpec] = [
     NodeSpec("parallel", "composite", ParallelParams, _parallel,
              "Ticks all children every tick; succeeds per policy (success_on_all | success_on_one).",
              category="composite"),
-    _decorator("retry", "Re-runs a failing child until it succeeds or fails `attempts` times.",
-               lambda name, child, p, ctx: decorators.Retry(name=name, child=child, num_failures=p.attempts),
-               RetryParams),
+    NodeSpec("retry", "decorator", RetryParams,
+             lambda name, child, p, ctx: RecordedRetry(name, child, p.attempts, ctx),
+             "Re-runs a failing child until it succeeds or fails `attempts` times; counted in the journal, per hole.",
+             reads=(keys.CURRENT_HOLE,), category="decorator"),
     _decorator("repeat", "Re-runs a succeeding child `times` times (-1: forever); fails when it fails.",
                lambda name, child, p, ctx: decorators.Repeat(name=name, child=child, num_success=p.times),
                RepeatParams),

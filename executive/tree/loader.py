@@ -22,6 +22,8 @@ File format (see README, "Tree files"):
 
 from __future__ import annotations
 
+import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +42,9 @@ VARIANT_KEYS = ("variant", "description", "part", "cell", "parameters", "tree")
 SUBTREE_KEYS = ("description", "parameters", "tree")
 INCLUDE_KEYS = ("include", "with", "name")
 _REF = re.compile(r"^\$([A-Za-z_][A-Za-z0-9_]*)$")
+# Each file is bounded in depth by spec.composing, but a chain of includes adds up: checking one
+# node recurses a few frames per level, so a long chain would exhaust Python's recursion limit.
+MAX_INCLUDE_DEPTH = 6
 
 
 @dataclass
@@ -167,11 +172,18 @@ class _Loader:
     def read(self, path: Path, at: Mark | None) -> LDict | None:
         try:
             data = schema.load(path)
-        except SpecError as exc:
-            if at is not None and len(exc.problems) == 1 and exc.problems[0].message == "file not found":
+        except schema.FileError as exc:
+            # an include that cannot be read (missing, a FIFO, a device, too large): say so at the
+            # include, where the user named it, not at line 1 of a file that has no lines
+            if at is None:
+                self.problems.extend(exc.problems)
+            elif exc.reason == "file not found":
                 self.error(at, f"include file not found: {path}")
             else:
-                self.problems.extend(exc.problems)
+                self.error(at, f"cannot include {path}: {exc.reason}")
+            return None
+        except SpecError as exc:
+            self.problems.extend(exc.problems)
             return None
         if not isinstance(data, LDict):
             self.error(getattr(data, "mark", Mark(str(path), 1, 1)),
@@ -293,6 +305,9 @@ class _Loader:
             chain = " -> ".join(p.name for p in (*stack, path))
             self.error(tmark, f"include cycle: {chain}")
             return None
+        if len(stack) > MAX_INCLUDE_DEPTH:  # stack[0] is the variant file
+            self.error(tmark, f"includes nested too deep: more than {MAX_INCLUDE_DEPTH} levels of include")
+            return None
         data = self.read(path, tmark)
         if data is None:
             return None
@@ -326,11 +341,21 @@ def resolve_relative(file: Path, target: str) -> Path:
     """A path in a tree file: relative to that file; if nothing is there, a shipped file of the same
     relative path (so an integrator's variant in its own project can include
     ``subtrees/screw_hole.yaml`` or use ``cells/sim.yaml`` without copying them)."""
-    local = (file.parent / target).resolve()
-    if local.exists() or Path(target).is_absolute():
+    local = _resolved(file.parent / target)
+    # lexists: a dangling link or a symlink loop is something there, for the reader to refuse
+    if os.path.lexists(local) or Path(target).is_absolute():
         return local
-    shipped = (trees_root() / target).resolve()
+    shipped = _resolved(trees_root() / target)
     return shipped if shipped.exists() else local
+
+
+def _resolved(path: Path) -> Path:
+    """``path`` with its symlinks resolved; made absolute only when they loop (Python < 3.13 raises
+    RuntimeError there), so the bounded reader reports the loop at the place that names it."""
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError):
+        return Path(os.path.abspath(path))
 
 
 def _default_names(node: NodeDesc) -> None:
@@ -368,6 +393,8 @@ def load_variant(path: str | Path, overrides: dict[str, Any] | None = None,
         elif not _compatible(scope.values[name], value):
             loader.error(scope.marks[name], f"--set {name}={value!r}: expected a value like the default "
                          f"{scope.values[name]!r}")
+        elif isinstance(value, float) and not math.isfinite(value):  # NaN passes every range check
+            loader.error(scope.marks[name], f"--set {name}={value!r}: expected a finite number")
         else:
             scope.values[name] = value
     variant_name = data.get("variant")
@@ -375,6 +402,8 @@ def load_variant(path: str | Path, overrides: dict[str, Any] | None = None,
         loader.error(data.value_mark("variant") if "variant" in data else data.mark,
                      "variant file: `variant:` (the product variant's name) is required")
         variant_name = ""  # never used: the problem raises SpecError before the Variant is made
+    elif (bad_name := schema.name_problem(variant_name)) is not None:  # it names runs/<variant>-...
+        loader.error(data.value_mark("variant"), f"variant: {bad_name}")
     refs: dict[str, Path | None] = {}
     for key in ("part", "cell"):
         raw = data.get(key)

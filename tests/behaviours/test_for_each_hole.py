@@ -9,6 +9,7 @@ from py_trees.common import Status
 
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.screwing import ApproachHole, ForEachHole, Retract, Screw
+from screwdrive.executive.tree.builtins import RecordedRetry
 from tests.support.fakes import Rig, Rundown, get_blackboard, make_rig, tick_until_done
 
 
@@ -19,7 +20,7 @@ def screw_hole(rig: Rig, attempts: int = 3) -> py_trees.behaviour.Behaviour:
         Screw("Tighten", Screw.Params(program=1, torque_min_nm=0.5, torque_max_nm=2.0), rig.ctx),
         Retract("Retract", Retract.Params(), rig.ctx),
     ])
-    return py_trees.decorators.Retry("Screw hole", steps, num_failures=attempts)
+    return RecordedRetry("Screw hole", steps, attempts, rig.ctx)  # what the tree file's `retry` builds
 
 
 def every_hole(rig: Rig, on_failure: str = "continue", attempts: int = 3) -> py_trees.trees.BehaviourTree:
@@ -89,6 +90,53 @@ def test_a_hole_that_keeps_failing_is_recorded_nok_with_the_reason_and_the_cycle
     assert all(rig.record.hole_status(h) == "ok" for h in rig.ctx.part.hole_ids[1:])
     assert tree.root.feedback_message == "7 of 8 holes OK; not OK: 1"
     assert get_blackboard(keys.HOLE_RESULTS)["1"].result == "nok"
+
+
+def test_a_resumed_cycle_gives_a_hole_only_what_is_left_of_its_budget_and_the_next_a_full_one():
+    # Five rundowns that do not seat the screw: hole 1's three tries, then hole 2's first two.
+    rig = make_rig([Rundown(ok=False, torque_nm=0.1, code="LOW_TORQUE")] * 5)
+    tree = every_hole(rig, attempts=3)
+    while [a.state for a in rig.record.attempts("1")] != ["nok", "nok"]:
+        tree.tick()
+    tree.root.stop(Status.INVALID)  # the run stops between hole 1's second and third tries
+
+    resumed = every_hole(rig, attempts=3)  # the resumed run: a new tree over the same record
+    tick_until_done(resumed, limit=300)
+
+    assert screwed_holes(rig).count("1") == 3  # 2 + the 1 left, not 2 + a fresh 3
+    assert rig.record.hole_status("1") == "nok"
+    assert [a.state for a in rig.record.attempts("2")] == ["nok", "nok", "ok"]  # its own budget
+    assert rig.record.hole_status("2") == "ok"
+
+
+class AbandonsATightening(py_trees.behaviour.Behaviour):
+    """A per-hole child that fails with hole 1's attempt left open, as a `timeout` around `screw`
+    leaves it when it gives up mid-rundown."""
+
+    def __init__(self, rig: Rig):
+        super().__init__("Abandons")
+        self.rig = rig
+
+    def update(self) -> Status:
+        hole = get_blackboard(keys.CURRENT_HOLE)
+        if hole == "1":
+            self.rig.record.start_attempt(hole, 1, self.rig.targets[hole], 0)
+            return Status.FAILURE
+        return Status.SUCCESS
+
+
+def test_a_hole_given_up_with_a_tightening_of_unknown_outcome_is_for_the_operator_not_nok():
+    rig = make_rig()
+    tree = py_trees.trees.BehaviourTree(
+        ForEachHole("Every hole", AbandonsATightening(rig), ForEachHole.Params(), rig.ctx))
+
+    tick_until_done(tree, limit=50)
+
+    assert rig.record.hole_status("1") == "operator"
+    (attempt,) = rig.record.attempts("1")
+    assert attempt.state == "unknown"  # finished, not left `started`
+    assert get_blackboard(keys.HOLE_RESULTS)["1"].result == "operator"
+    assert tree.root.feedback_message == "7 of 8 holes OK; not OK: 1"
 
 
 def test_on_failure_stop_ends_at_the_failed_hole():

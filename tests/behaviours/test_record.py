@@ -84,6 +84,33 @@ def test_the_registration_comes_back_as_saved(record):
     assert marker == "ws1"
 
 
+def test_counters_start_at_zero_count_up_and_reset(record):
+    assert record.counter("retry:a") == 0
+    assert [record.increment_counter("retry:a") for _ in range(3)] == [1, 2, 3]
+    assert record.increment_counter("retry:b") == 1  # each key counts on its own
+    assert (record.counter("retry:a"), record.counter("retry:b")) == (3, 1)
+    record.reset_counter("retry:a")
+    assert (record.counter("retry:a"), record.counter("retry:b")) == (0, 1)
+
+
+def test_a_journals_counters_survive_reopening_and_belong_to_their_cycle(tmp_path):
+    path = tmp_path / "journal.sqlite"
+    journal = Journal(path, VirtualClock())
+    first = journal.begin_cycle("v")
+    journal.increment_counter("retry:Screw hole[hole 3]")
+    journal.increment_counter("retry:Screw hole[hole 3]")
+    journal.close()
+
+    reopened = Journal(path, VirtualClock())  # a restart: --resume takes the cycle up again
+    assert reopened.resume_cycle("v") == first
+    assert reopened.counter("retry:Screw hole[hole 3]") == 2
+    reopened.finish_cycle("failure")
+    reopened.begin_cycle("v")  # the next part: its own budget
+    assert reopened.counter("retry:Screw hole[hole 3]") == 0
+    assert reopened.counters(first) == {"retry:Screw hole[hole 3]": 2}
+    reopened.close()
+
+
 def test_a_damaged_journal_is_the_users_input_error(tmp_path):
     bad = tmp_path / "journal.sqlite"
     bad.write_bytes(b"this is not a database" * 100)

@@ -212,10 +212,54 @@ def test_preemption_records_the_result_the_controller_gave_the_aborted_rundown()
     assert rig.record.hole_status(HOLE) is None  # not seated: still to do
 
 
-def test_a_link_drop_mid_rundown_leaves_the_attempt_open_for_the_re_check():
+# -- a lost link ---------------------------------------------------------------------------------
+def test_a_screwdriver_unplugged_mid_rundown_flags_the_hole_for_the_operator():
+    rig = make_rig([Rundown(unplugged=True)], screw_polls=2)
+    tree = py_trees.trees.BehaviourTree(py_trees.decorators.Retry("retry", screw_leaf(rig), num_failures=3))
+    watch = VerdictAtReport(rig)
+    tree.add_visitor(watch)
+
+    tick_until_done(tree)
+
+    assert tree.root.status == Status.FAILURE
+    assert rig.screwdriver.starts == 1  # nobody knows whether it is seated: never screwed again
+    assert watch.seen == (Status.FAILURE, "operator")  # flagged by the time the leaf reported
+    (attempt,) = rig.record.attempts(HOLE)
+    assert (attempt.state, attempt.code) == ("unknown", "LINK_LOST")  # finished, not left `started`
+    assert rig.record.open_attempt(HOLE) is None
+    assert rig.record.hole_status(HOLE) == "operator"
+    assert get_blackboard(keys.HOLE_RESULTS)[HOLE].result == "operator"
+
+
+def test_a_rundown_that_fails_without_a_result_flags_the_hole_for_the_operator():
     rig = make_rig([Rundown(result=False)])
     tree = py_trees.trees.BehaviourTree(screw_leaf(rig))
     tick_until_done(tree)
     assert tree.root.status == Status.FAILURE
     assert "link down" in tree.root.feedback_message
-    assert rig.record.open_attempt(HOLE) is not None
+    assert rig.record.open_attempt(HOLE) is None
+    assert [a.state for a in rig.record.attempts(HOLE)] == ["unknown"]
+    assert rig.record.hole_status(HOLE) == "operator"
+
+
+def test_a_lost_job_whose_controller_has_the_result_is_settled_by_it():
+    # The job's link failed, but the controller finished the rundown and can be read.
+    rig = make_rig([Rundown(result=False)])
+    rig.screwdriver.on_start = lambda: rig.screwdriver.set_last_result(Rundown(ok=True, torque_nm=1.3))
+    tree = py_trees.trees.BehaviourTree(screw_leaf(rig))
+    tick_until_done(tree)
+    assert tree.root.status == Status.SUCCESS
+    (attempt,) = rig.record.attempts(HOLE)
+    assert (attempt.state, attempt.result_seq) == ("ok", 1)
+    assert rig.record.hole_status(HOLE) == "ok"
+
+
+def test_a_re_check_that_cannot_reach_the_controller_flags_the_hole_for_the_operator():
+    rig = make_rig(seq=4)
+    open_attempt(rig, seq_before=4)  # a tightening interrupted by a crash
+    rig.screwdriver.link_down = True  # ... and the screwdriver is unplugged on the restart
+    tree = py_trees.trees.BehaviourTree(py_trees.decorators.Retry("retry", screw_leaf(rig), num_failures=3))
+    tick_until_done(tree)
+    assert tree.root.status == Status.FAILURE and rig.screwdriver.starts == 0
+    assert [a.state for a in rig.record.attempts(HOLE)] == ["unknown"]
+    assert rig.record.hole_status(HOLE) == "operator"

@@ -160,13 +160,16 @@ class FakeArm:
 @dataclass(frozen=True)
 class Rundown:
     """How the fake controller ends one tightening. ``ok`` False: the controller's NOK (the screw
-    is not seated). ``result`` False: no result at all (the link dropped mid-rundown)."""
+    is not seated). ``result`` False: no result at all (the job fails: link down mid-rundown).
+    ``unplugged``: the screwdriver is unplugged mid-rundown: polling the job raises DeviceError and
+    so does every query after (``link_down``)."""
 
     ok: bool = True
     torque_nm: float = 1.2
     angle_deg: float = 720.0
     code: str = "OK"
     result: bool = True
+    unplugged: bool = False
 
 
 class FakeScrewdriver:
@@ -215,6 +218,9 @@ class FakeScrewdriver:
         rundown = self.rundowns.pop(0) if self.rundowns else Rundown()
 
         def finish() -> JobState:
+            if rundown.unplugged:
+                self.link_down = True
+                raise DeviceError("screwdriver", "link_down", "connection lost mid-rundown")
             if not rundown.result:
                 return JobState("failed", 0.0, "screwdriver: link down", "link_down")
             result = self._result(rundown)

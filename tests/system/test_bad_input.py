@@ -43,9 +43,36 @@ CASES = {
     "tree_bad_part.yaml": ("run", "broken_part.yaml:3:21: part.holes[0].x_mm: expected a number"),
     "scenario_bad_kind.yaml": ("scenario", "scenario_bad_kind.yaml:3:12: scenario.faults[0].kind: expected one of"),
     "scenario_bad_trigger.yaml": ("scenario", "scenario_bad_trigger.yaml:3:42: scenario.faults[0].at.phase"),
-    "scenario_negative_time.yaml": ("scenario", "scenario_negative_time.yaml:3:43: scenario.faults[0].at: times"),
+    "scenario_negative_time.yaml": ("scenario", "scenario_negative_time.yaml:3:50: scenario.faults[0].at.time "
+                                                "must be >= 0, got -3"),
     "scenario_not_mapping.yaml": ("scenario", "scenario_not_mapping.yaml:1:1: a scenario file must be a mapping"),
+    # every number finite and in range, and names that stay names (support/ holds the parts and
+    # cells these trees point at)
+    "tree_timeout_nan.yaml": ("validate", "tree_timeout_nan.yaml:3:22: timeout.seconds: expected a finite number, "
+                                          "got nan"),
+    "tree_set_nan.yaml": ("validate", "tree_set_nan.yaml:2:14: --set drive_timeout_s=nan: expected a finite number"),
+    "tree_speed_zero.yaml": ("validate", "tree_speed_zero.yaml:3:26: approach_hole.speed must be > 0, got 0"),
+    "tree_torque_inverted.yaml": ("validate", "tree_torque_inverted.yaml:3:58: screw: torque_max_nm (2) must be > "
+                                              "torque_min_nm (3)"),
+    "tree_program_negative.yaml": ("validate", "tree_program_negative.yaml:3:20: screw.program must be >= 0 and "
+                                               "<= 99, got -7"),
+    "tree_variant_path.yaml": ("validate", "tree_variant_path.yaml:1:10: variant: '../../..' is not a usable name"),
+    "tree_part_negative_height.yaml": ("run", "part_negative_height.yaml:4:50: part.body.height_mm must be > 0, "
+                                              "got -40"),
+    "tree_part_hole_outside.yaml": ("run", "part_hole_outside.yaml:7:5: part.holes[1]: hole '2' at (90, 0) mm is "
+                                           "outside the top face outline"),
+    "tree_cell_tick_nan.yaml": ("run", "cell_tick_nan.yaml:7:10: cell.tick_hz: expected a finite number, got nan"),
+    "tree_cell_bad_port.yaml": ("run", "cell_bad_port.yaml:10:59: cell.devices.base.options.port must be >= 1 and "
+                                       "<= 65535, got 99999"),
+    "tree_cell_zero_intrinsics.yaml": ("run", "cell_zero_intrinsics.yaml:32:37: cell.calibration.arm_camera.fx must "
+                                              "be > 0, got 0"),
+    "scenario_clear_nan.yaml": ("scenario", "scenario_clear_nan.yaml:3:62: scenario.faults[0].clear_after_s: "
+                                            "expected a finite number, got nan"),
+    "scenario_bad_name.yaml": ("scenario", "scenario_bad_name.yaml:1:7: scenario: name '../../escape' is not a "
+                                           "usable name"),
 }
+# extra arguments a case needs (a flag value is the bad input, the file only declares the parameter)
+EXTRA_ARGS = {"tree_set_nan.yaml": ["--set", "drive_timeout_s=.nan"]}
 
 
 def _argv(cmd: str, path: Path, tmp_path: Path) -> list[str]:
@@ -60,7 +87,7 @@ def _argv(cmd: str, path: Path, tmp_path: Path) -> list[str]:
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_corpus_file_gives_exit_2_with_location(name, tmp_path, capsys):
     cmd, fragment = CASES[name]
-    rc = main(_argv(cmd, CORPUS / name, tmp_path))
+    rc = main(_argv(cmd, CORPUS / name, tmp_path) + EXTRA_ARGS.get(name, []))
     err = capsys.readouterr().err
     assert rc == 2, err
     assert "Traceback" not in err

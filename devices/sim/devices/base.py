@@ -1,4 +1,11 @@
-"""The simulated MiR100: navigation to named goals, docking to a marker, scanner safety stops."""
+"""The simulated MiR100: navigation to named goals, docking to a marker, scanner stops, e-stops.
+
+The two stops differ as on the robot. A scanner field pauses the running motion, which goes on by
+itself when the field clears. An emergency stop ends the running mission (its job fails with
+``EMERGENCY_STOP``) and holds the base, as ``stop="estop"``, from the press until a person resets
+the robot (the scenario's ``reset_after_s`` after the release), not merely until the release;
+every motion command meanwhile is refused and counted as motion during a stop.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +14,16 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from screwdrive.devices.interfaces import BaseState, DeviceError, DoneJob, Job, JobState, failed_job
+from screwdrive.devices.interfaces import BaseState, DeviceError, DoneJob, Job, JobState, StopKind, failed_job
 from screwdrive.devices.sim.devices.job import LINK_DOWN, SimJob, cut_motion, halt
 from screwdrive.devices.sim.world import SimWorld, planar_pose
 from screwdrive.perception.geometry import compose
 
+ESTOP = "EMERGENCY_STOP"
+
 
 class SimMobileBase:
-    """A MiR100 on the twin: navigation, docking to a marker, scanner safety stops."""
+    """A MiR100 on the twin: navigation, docking to a marker, scanner stops and e-stops."""
 
     name = "base"
 
@@ -68,6 +77,11 @@ class SimMobileBase:
             if code:
                 self._finish_motion(pose, None, None)
                 return JobState("failed", s, f"{self.name}: link down during {kind}", code)
+            pressed = self._estop_press(motion["t0"], now)
+            if pressed is not None and s < 1.0:
+                pose, s, _ = self._motion_state(pressed)
+                self._finish_motion(pose, None, None)
+                return JobState("failed", s, f"{self.name}: emergency stop during {kind}", ESTOP)
             if s >= 1.0:
                 self._finish_motion(pose, goal, marker)
                 return JobState("succeeded", 1.0, f"{self.name}: {kind} done")
@@ -76,6 +90,22 @@ class SimMobileBase:
 
         self._job = SimJob(self.world, self.name, evaluate, on_cancel=self._halt_at)
         return self._job
+
+    def _estop_press(self, t0: float, t1: float) -> float | None:
+        """The first e-stop press in [t0, t1], if any (it ends a mission, as the MiR's does)."""
+        presses = [p for p, _, _ in self.world.base_estops() if t0 <= p <= t1]
+        return min(presses) if presses else None
+
+    def _estop_refusal(self, command: str) -> Job | None:
+        """A refused job while an e-stop holds the base (pressed, or released and not reset), else None.
+        The command is still counted: sending it at all breaks the e-stop's recovery rule."""
+        t = self.world.clock.now()
+        held, released = self.world.base_estop(t)
+        if not held:
+            return None
+        self.world.motion_command(self.name, command, t)
+        why = "emergency stop released but not reset" if released else "emergency stop pressed"
+        return failed_job(self.name, ESTOP, f"{why}: {command} refused")
 
     def _finish_motion(self, pose: np.ndarray, goal: str | None, marker: str | None) -> None:
         self._pose = pose
@@ -95,6 +125,9 @@ class SimMobileBase:
         t = self.world.clock.now()
         if self.world.dropped(self.name, t):
             return failed_job(self.name, LINK_DOWN, "link down, navigate refused")
+        refused = self._estop_refusal("navigate")
+        if refused is not None:
+            return refused
         if goal not in self.world.geometry.goals:
             return failed_job(self.name, "UNKNOWN_GOAL", f"no goal named {goal!r}")
         target = planar_pose(*self.world.geometry.goals[goal])
@@ -107,6 +140,9 @@ class SimMobileBase:
         t = self.world.clock.now()
         if self.world.dropped(self.name, t):
             return failed_job(self.name, LINK_DOWN, "link down, dock refused")
+        refused = self._estop_refusal("dock")
+        if refused is not None:
+            return refused
         markers = self.world.geometry.markers
         if marker not in markers:
             return failed_job(self.name, "UNKNOWN_MARKER", f"no marker named {marker!r}")
@@ -126,6 +162,9 @@ class SimMobileBase:
         t = self.world.clock.now()
         if self.world.dropped(self.name, t):
             return failed_job(self.name, LINK_DOWN, "link down, undock refused")
+        refused = self._estop_refusal("undock")
+        if refused is not None:
+            return refused
         self._settle(t)
         if self._docked is None:
             return DoneJob(JobState("succeeded", 1.0, f"{self.name}: not docked"))
@@ -152,19 +191,24 @@ class SimMobileBase:
         t = self.world.clock.now()
         if self._job is not None:
             self._job.poll()
+        estop, released = self.world.base_estop(t)
         field = any(fs.active(t) for fs in self.world.faults_of("base_safety_stop"))
-        halted = self.world.base_halted(t)
-        if field:
-            mode, msg = "paused", "protective field violated"
-        elif halted:
-            mode, msg = "emergency_stop", "field clear; waiting for operator acknowledgement"
+        stop: StopKind | None = None
+        if estop:
+            stop = "estop"
+            mode, msg = (("paused", "emergency stop released: reset the robot on the robot") if released
+                         else ("emergency_stop", "emergency stop pressed"))
+        elif field:
+            stop, mode, msg = "scanner", "paused", "protective field violated"
+        elif self.world.base_halted(t):  # a scanner stop latched until acknowledged (require_ack)
+            stop, mode, msg = "scanner", "paused", "field clear; waiting for operator acknowledgement"
         elif self._motion is not None:
             mode, msg = ("docking" if self._motion["kind"] == "dock" else "executing"), self._motion["kind"]
         elif self._docked is not None:
             mode, msg = "docked", f"docked at {self._docked}"
         else:
             mode, msg = "ready", ""
-        return BaseState(mode, self._at_goal, self._docked, field, msg)
+        return BaseState(mode, self._at_goal, self._docked, stop is not None, msg, stop, estop and released)
 
     def stop(self) -> None:
         halt(self, "stop()")

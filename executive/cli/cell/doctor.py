@@ -13,6 +13,7 @@ import time
 from typing import Any
 
 from screwdrive.devices.interfaces import DeviceError
+from screwdrive.executive.cli.args import positive_float
 
 
 def _wait(job: Any, timeout_s: float) -> Any:
@@ -114,6 +115,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser("doctor", help="check every device of a cell (reachable, authenticated, state, safety)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cell", required=True, metavar="FILE", help="the cell file to check")
-    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="time allowed per device (default 5 s)")
+    p.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",
+                   help="time allowed per device (default 5 s)")
     p.set_defaults(func=cmd_doctor)
     return p

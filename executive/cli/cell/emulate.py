@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from screwdrive.executive.cli.args import positive_float
 from screwdrive.executive.run.runner import wait_for_signal
 
 DEFAULT_CELL = "trees/cells/emulated.yaml"
@@ -129,7 +130,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("which", nargs="?", default="all", choices=[*KINDS, "all"])
     p.add_argument("--cell", metavar="FILE", help=f"cell file to take addresses from (default {DEFAULT_CELL})")
-    p.add_argument("--speedup", type=float, default=1.0, help="MiR motion and Kolver tightening speed-up")
+    p.add_argument("--speedup", type=positive_float, default=1.0, help="MiR motion and Kolver tightening speed-up")
     p.add_argument("--mir-estop", action="store_true", help="start the MiR in emergency stop")
     p.add_argument("--mir-abort", type=int, default=0, metavar="N", help="abort the next N MiR missions")
     p.add_argument("--kolver-nok", type=int, default=0, metavar="N", help="the next N tightenings are NOK")

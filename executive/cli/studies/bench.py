@@ -7,6 +7,8 @@ import json
 import statistics
 import time
 
+from screwdrive.executive.cli.args import positive_int
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.studies import bench_perception, bench_reliability, bench_trace
 
@@ -58,14 +60,14 @@ def add_parser(sub) -> None:
     bench.set_defaults(func=lambda args: (bench.print_help(), Exit.INVALID)[1])
 
     p = bsub.add_parser("render", help="twin render time of an arm and a station image (one core)")
-    p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--repeats", type=positive_int, default=10)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_render)
 
     p = bsub.add_parser("cycle", help="wall time of whole simulated cycles")
     p.add_argument("--tree", default="assembly_object_1")
-    p.add_argument("--cycles", type=int, default=5)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--cycles", type=positive_int, default=5)
+    p.add_argument("--seed", type=seed_arg, default=1)
     p.add_argument("--method", choices=("default", "paper"), default="default")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_cycle)

@@ -8,6 +8,8 @@ import argparse
 import json
 from pathlib import Path
 
+from screwdrive.executive.cli.args import positive_int
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.cli.studies.common import INPUT_ERRORS, fail
 
@@ -70,9 +72,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     for sp in (a, t):
         sp.add_argument("--cell", default=None, help="cell whose nominal values seed and receive the result")
         sp.add_argument("--write-cell", default=None, help="write the cell with the result here")
-        sp.add_argument("--simulate", type=int, default=None, metavar="N",
+        sp.add_argument("--simulate", type=positive_int, default=None, metavar="N",
                         help="twin: first write SAMPLES by simulating the procedure with N samples")
-        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--seed", type=seed_arg, default=0)
         sp.add_argument("--json", action="store_true")
     a.set_defaults(func=run_angle)
     t.set_defaults(func=run_tcp)

@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from screwdrive.executive.cli.args import positive_int
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.cli.studies.common import INPUT_ERRORS, fail, resolve_tree
 
@@ -42,14 +44,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               description="Run N full cycles on the twin, each with a fresh placement and "
                                           "docking error, and write DIR/report.json, report.md and plots.")
     p.add_argument("tree")
-    p.add_argument("--cycles", type=int, default=50)
-    p.add_argument("--seed", type=int, default=0, help="first seed (cycles use seed..seed+N-1)")
+    p.add_argument("--cycles", type=positive_int, default=50)
+    p.add_argument("--seed", type=seed_arg, default=0, help="first seed (cycles use seed..seed+N-1)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--baseline", choices=["paper"], default=None, help="also run the paper's methods, same seeds")
-    p.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="processes (default 1)")
     p.add_argument("--cell", default=None, help="cell file (default: the tree's / the twin)")
     p.add_argument("--attribute", action="store_true",
                    help="error budget: repeat with one noise source on at a time")
-    p.add_argument("--attribute-cycles", type=int, default=None, help="cycles per source (default: --cycles)")
+    p.add_argument("--attribute-cycles", type=positive_int, default=None, help="cycles per source (default: --cycles)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from screwdrive.executive.cli.args import positive_int
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.cli.studies.common import INPUT_ERRORS, fail, resolve_tree
 
@@ -89,9 +91,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("tree")
     c.add_argument("--screws", default="M2,M2.5,M3,M4,M5")
     c.add_argument("--fits", default="fine,medium,coarse")
-    c.add_argument("--cycles", type=int, default=20)
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--jobs", type=int, default=1)
+    c.add_argument("--cycles", type=positive_int, default=20)
+    c.add_argument("--seed", type=seed_arg, default=0)
+    c.add_argument("--jobs", type=positive_int, default=1)
     c.add_argument("--cell", default=None)
     c.add_argument("--chamfer", choices=["scale", "part", "none"], default="scale",
                    help="chamfer diameter: the part file's scaled with the screw (default), as is, or none")

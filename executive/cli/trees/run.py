@@ -7,7 +7,8 @@ import json
 import sys
 import textwrap
 
-from screwdrive.executive.cli.args import add_set, overrides
+from screwdrive.executive.cli.args import add_set, overrides, positive_float, tick_rate
+from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.cli.trace_options import add_trace_arguments
 
@@ -68,10 +69,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", metavar="FILE")
     p.add_argument("--cell", metavar="CELL", help="cell file (default: the tree's `cell:` or trees/cells/sim.yaml)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the twin's world (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the twin's world (default 0)")
     add_set(p)
-    p.add_argument("--max-time", type=float, metavar="S", help="stop after S seconds of run time (exit 1)")
-    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the cell's tick_hz, else 20)")
+    p.add_argument("--max-time", type=positive_float, metavar="S", help="stop after S seconds of run time (exit 1)")
+    p.add_argument("--rate", type=tick_rate, metavar="HZ", help="tick rate (default: the cell's tick_hz, else 20)")
     p.add_argument("--scenario", metavar="FILE",
                    help="twin scenario: placement, noise overrides, faults (a path, or a name in trees/scenarios/)")
     p.add_argument("--journal", metavar="PATH", help="journal (SQLite) to record into (default: OUT/journal.sqlite)")
@@ -83,7 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "loaded at start when it exists, saved on every change; with --resume, survives a crash")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.add_argument("--setup-timeout", type=float, default=15.0, metavar="S",
+    p.add_argument("--setup-timeout", type=positive_float, default=15.0, metavar="S",
                    help="time allowed for behaviours' setup (device connections), wall seconds")
     add_trace_arguments(p)
     p.set_defaults(func=run)

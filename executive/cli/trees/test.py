@@ -16,6 +16,7 @@ import sys
 import time
 from typing import Any
 
+from screwdrive.executive.cli.args import positive_float, positive_int
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.executive.testing.matrix import run_matrix, scenario_files, seed_label, table, write_junit
 
@@ -90,11 +91,12 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="scenario folder (its *.yaml) or file; repeatable (default: the shipped trees/scenarios)")
     p.add_argument("--seeds", default="0", metavar="LIST",
                    help="seeds: N, N-M, or a comma-separated mix like 1-20,25 (default 0)")
-    p.add_argument("--jobs", "-j", type=int, default=1, metavar="K", help="parallel runs (processes; default 1)")
+    p.add_argument("--jobs", "-j", type=positive_int, default=1, metavar="K",
+                   help="parallel runs (processes; default 1)")
     p.add_argument("--junit", metavar="PATH", help="also write a JUnit XML report there (for CI)")
     p.add_argument("--cell", metavar="CELL", help="cell file (default: the tree's own, i.e. the twin)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a tree parameter (repeatable)")
-    p.add_argument("--max-time", type=float, default=900.0, metavar="S",
+    p.add_argument("--max-time", type=positive_float, default=900.0, metavar="S",
                    help="virtual-time limit of each run (default 900)")
     p.add_argument("--json", action="store_true", help="print every run as one JSON object instead of the table")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress lines on stderr")

@@ -29,6 +29,7 @@ from screwdrive.dataset.labeling import (
     representatives,
     write_dataset,
 )
+from screwdrive.executive.cli.args import non_negative_float, positive_float
 from screwdrive.executive.cli.exit import Exit
 
 
@@ -48,8 +49,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--sam2-encoder", default=None, metavar="ONNX", help="SAM2 image encoder ONNX (sam2-onnx)")
     p.add_argument("--sam2-decoder", default=None, metavar="ONNX", help="SAM2 mask decoder ONNX (sam2-onnx)")
     p.add_argument("--port", type=int, default=8765, help="port of the click page on 127.0.0.1 (0: any free)")
-    p.add_argument("--scale", type=float, default=0.5, help="display scale of the click page (Algorithm 2's s)")
-    p.add_argument("--timeout", type=float, default=0.0, help="give up waiting for clicks after this many "
+    p.add_argument("--scale", type=positive_float, default=0.5,
+                   help="display scale of the click page (Algorithm 2's s)")
+    p.add_argument("--timeout", type=non_negative_float, default=0.0, help="give up waiting for clicks after this many "
                                                               "seconds (0: wait)")
     p.add_argument("--open-browser", action="store_true", help="open the click page in the default browser")
     p.add_argument("--quiet", action="store_true")

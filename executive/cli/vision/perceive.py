@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from screwdrive.executive.cli.args import finite_float, positive_float
 from screwdrive.executive.cli.exit import Exit
 from screwdrive.spec.errors import UserError
 
@@ -37,10 +38,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "Convention: the image looks down at the part's top face; an unrotated part has "
                     "+x along +u and +y along -v (up).")
     _common(h)
-    h.add_argument("--expect-rotation", type=float, default=None, metavar="DEG",
+    h.add_argument("--expect-rotation", type=finite_float, default=None, metavar="DEG",
                    help="the part's rotation in the image, counter-clockwise as seen, degrees "
                         "(breaks the symmetry of symmetric hole patterns)")
-    h.add_argument("--radius-px", type=float, default=None,
+    h.add_argument("--radius-px", type=positive_float, default=None,
                    help="expected hole radius in pixels (default: estimated from the image)")
     h.set_defaults(func=run_holes)
 
@@ -84,10 +85,23 @@ def _load_part(spec: str):
 
 
 def _read_image(path: str) -> np.ndarray:
+    """The image at ``path`` as 8-bit gray or BGR; :class:`BadInput` for anything else. Its size is
+    read from the header and checked against the pixel limit first, so a small file declaring a
+    huge image (a decompression bomb) is refused without being decoded."""
+    from screwdrive.perception.image_limits import ImageTooLarge, check_image_file
+
     p = Path(path)
     if not p.is_file():
         raise BadInput(f"image {path!r} does not exist")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    try:
+        check_image_file(p)
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    except ImageTooLarge as e:
+        raise BadInput(str(e)) from None
+    except OSError as e:
+        raise BadInput(f"cannot read image {path!r}: {e.strerror or e}") from None
+    except cv2.error as e:  # OpenCV's own pixel limit, or a decoder that gave up
+        raise BadInput(f"cannot decode image {path!r}: {str(e).strip().splitlines()[-1]}") from None
     if img is None:
         raise BadInput(f"cannot read image {path!r} (not an image, or an unsupported format)")
     if img.size == 0 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):

@@ -68,6 +68,68 @@ def test_emergency_stop_state(emu, closing):
     assert st.status == "failed" and st.code == "emergency_stop"
 
 
+def test_state_10_is_an_estop_not_a_scanner_stop(emu, closing):
+    emu.set_faults(emergency_stop=True)
+    b = base_for(emu.port, closing)
+    assert wait_until(lambda: b.state().mode == "emergency_stop")
+    s = b.state()
+    assert s.stop == "estop" and not s.estop_released
+
+
+def _ready_puts(emu) -> list:
+    return [c for c in emu.calls if c[0] == "PUT" and c[1] == "/status" and (c[2] or {}).get("state_id") == 3]
+
+
+def test_released_estop_holds_until_reset_on_the_robot_and_the_adapter_never_sets_ready(emu, closing):
+    b = base_for(emu.port, closing)
+    assert wait_until(lambda: b.state().mode == "ready")
+    emu.set_faults(emergency_stop=True)
+    assert wait_until(lambda: b.state().mode == "emergency_stop")
+    emu.set_faults(emergency_stop=False)  # the button comes out: the robot is paused, not reset
+    assert wait_until(lambda: b.state().estop_released)
+    s = b.state()
+    assert s.stop == "estop" and s.safety_stop and s.mode == "paused" and "reset" in s.message
+    st = wait_job(b.navigate("station_1"))
+    assert st.status == "failed" and st.code == "emergency_stop" and "reset" in st.message
+    assert wait_job(b.clear_error()).code == "emergency_stop"
+    assert _ready_puts(emu) == [] and emu.robot.state_id == 4  # nothing set it ready
+    assert emu.reset()  # the operator's reset on the robot
+    assert wait_until(lambda: b.state().stop is None)
+    assert b.state().mode == "ready" and not b.state().estop_released
+    assert wait_job(b.navigate("station_1"), 10).status == "succeeded"
+
+
+def test_estop_released_during_a_mission_does_not_restart_it(emu, closing):
+    b = base_for(emu.port, closing)
+    job = b.navigate("station_2")
+    assert wait_until(lambda: b.state().mode == "executing")
+    emu.set_faults(emergency_stop=True)
+    assert wait_job(job).code == "emergency_stop"
+    x = emu.robot.x
+    emu.set_faults(emergency_stop=False)
+    assert wait_until(lambda: b.state().estop_released)
+    assert wait_job(b.navigate("station_2")).code == "emergency_stop"
+    wait_until(lambda: False, 0.3)
+    assert emu.robot.x == x and emu.robot.state_id == 4 and _ready_puts(emu) == []
+
+
+def test_emulated_robot_needs_its_reset_after_release(emu):
+    auth = {"Authorization": auth_header("distributor", "distributor")}
+
+    def put(body: bytes):
+        return emu.handle("PUT", "/api/v2.0.0/status", auth, body)
+
+    emu.set_faults(emergency_stop=True)
+    assert put(b'{"state_id": 4}')[0] == 400 and emu.robot.state_id == 10
+    assert not emu.reset()  # still pressed
+    emu.set_faults(emergency_stop=False)
+    code, body = put(b'{"state_id": 3}')
+    assert code == 400 and "reset" in body["error_human"] and emu.robot.state_id == 4
+    code, body = put(b'{"clear_error": true}')
+    assert code == 400 and "reset" in body["error_human"] and emu.robot.state_id == 4
+    assert emu.reset() and emu.robot.state_id == 3 and emu.robot.errors == []
+
+
 def test_emergency_stop_during_mission_fails_the_job(emu, closing):
     b = base_for(emu.port, closing)
     job = b.navigate("station_2")

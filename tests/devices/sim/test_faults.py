@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from screwdrive.devices.interfaces import DeviceError
+from screwdrive.devices.sim.scenario import loads_scenario
+from screwdrive.spec.schema import SpecError
 from tests.support.sim import arrive, flange_over_hole, make_cell, run
 
 
@@ -46,7 +48,8 @@ faults:
     nav = cell.base.navigate("ws1")
     clock.advance(10.0)
     s = cell.base.state()
-    assert not s.safety_stop and s.mode == "emergency_stop" and nav.poll().status == "running"
+    # field clear, latched until the ack: still a scanner stop, not an e-stop
+    assert s.safety_stop and s.stop == "scanner" and s.mode == "paused" and nav.poll().status == "running"
     p = cell.base.pose()
     clock.advance(9.0)
     np.testing.assert_allclose(cell.base.pose(), p)
@@ -55,6 +58,57 @@ faults:
     st = run(clock, nav)
     # motion time unchanged; the halt lasted from 2 s to the ack at 20 s
     assert st.status == "succeeded" and abs(clock.now() - (19.0 + 18.0)) < 0.2
+
+
+def test_base_estop_ends_the_drive_and_holds_until_reset_not_release():
+    cell, clock = make_cell(scenario="""
+faults:
+  - {kind: base_estop, at: {time: 2.0}, clear_after_s: 3.0, reset_after_s: 4.0}
+""")
+    w = cell.probe.world
+    nav = cell.base.navigate("ws1")
+    clock.advance(3.0)
+    s = cell.base.state()
+    assert (s.stop, s.mode, s.safety_stop, s.estop_released) == ("estop", "emergency_stop", True, False)
+    assert nav.poll().status == "failed" and nav.poll().code == "EMERGENCY_STOP"  # the mission ends
+    p = cell.base.pose()
+    clock.advance(3.0)  # 6 s: released at 5 s, reset due at 9 s
+    s = cell.base.state()
+    assert (s.stop, s.mode, s.estop_released) == ("estop", "paused", True) and "reset" in s.message
+    refused = cell.base.navigate("ws1")
+    assert refused.poll().code == "EMERGENCY_STOP" and w.stats.motion_commands_during_stop == 1
+    np.testing.assert_allclose(cell.base.pose(), p)
+    assert cell.arm.safety().mode == "safeguard_stop"  # the arm is held with the base
+    clock.advance(3.5)  # reset on the robot at 9 s
+    s = cell.base.state()
+    assert s.stop is None and not s.safety_stop and s.mode == "ready"
+    assert w.stats.stop_times == [2.0] and w.stats.clear_times == [5.0]
+    # The reset robot obeys; without an operator acknowledgement after the release the cell's
+    # rule still holds, so this command counts as motion during a stop.
+    assert run(clock, cell.base.navigate("ws1")).status == "succeeded"
+    assert w.stats.motion_commands_during_stop == 2
+
+
+def test_base_estop_hold_ends_at_the_later_of_reset_and_an_ack_after_release():
+    cell, clock = make_cell(scenario="""
+faults:
+  - {kind: base_estop, at: {time: 1.0}, clear_after_s: 2.0}
+  - {kind: operator_ack, at: {time: 2.0}}
+  - {kind: operator_ack, at: {time: 6.0}}
+""")
+    w = cell.probe.world
+    assert w.base_estops() == [(1.0, 3.0, 3.0)]
+    assert w.estop_hold_intervals() == [(1.0, 6.0)]  # the ack at 2 s came while it was pressed
+    assert w.any_stop(5.9) and not w.any_stop(6.0) and not w.base_halted(3.0)
+
+
+def test_reset_after_s_belongs_to_base_estop():
+    with pytest.raises(SpecError, match="reset_after_s"):
+        loads_scenario("faults:\n  - {kind: base_safety_stop, reset_after_s: 2.0}\n")
+    with pytest.raises(SpecError, match="reset_after_s"):
+        loads_scenario("faults:\n  - {kind: base_estop, reset_after_s: -1.0}\n")
+    (f,) = loads_scenario("faults:\n  - {kind: base_estop, clear_after_s: 1.0, reset_after_s: null}\n").faults
+    assert f.reset_after_s is None
 
 
 def test_safety_stop_at_a_phase():

@@ -84,3 +84,21 @@ def test_an_internal_error_mid_run_marks_the_cycle_failed_and_halts_the_devices(
     cycle = Journal(str(journal), WallClock()).cycles()[-1]
     assert cycle.status == "failed" and "a bug in a leaf" in cycle.message
     assert halted == [[]], "every device is told to stop, and each stop succeeded"
+
+
+@pytest.mark.parametrize("value", ["-1", str(2**70), "1.5"])
+def test_a_seed_the_journal_cannot_hold_is_bad_input_not_an_internal_error(value: str, capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["run", "demo", "--seed", value])
+    assert stop.value.code == Exit.INVALID
+    assert "--seed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["run", "demo", "--rate", "1e9"], ["run", "demo", "--rate", "inf"],
+                                  ["perceive", "holes", "x.png", "--part", "assembly_object_1",
+                                   "--expect-rotation", "inf"]])
+def test_flags_that_would_stall_a_run_or_mean_nothing_are_refused(argv: list[str], capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == Exit.INVALID
+    assert "error: argument" in capsys.readouterr().err

@@ -99,3 +99,13 @@ def test_sigterm_to_the_cli_stops_the_tree_and_exits_nonzero(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM
     assert json.loads(out)["status"] == "interrupted"
     assert "halted by SIGTERM" in err and "Traceback" not in err
+
+
+def test_shipped_scenario_and_cell_names_resolve_without_their_folder():
+    from screwdrive.executive.run.session import resolve_tree_path
+    from screwdrive.trees import trees_root
+
+    assert resolve_tree_path("nok_retry", "scenarios") == trees_root() / "scenarios" / "nok_retry.yaml"
+    assert resolve_tree_path("scenarios/nok_retry", "scenarios") == trees_root() / "scenarios" / "nok_retry.yaml"
+    assert resolve_tree_path("emulated", "cells") == trees_root() / "cells" / "emulated.yaml"
+    assert resolve_tree_path("cells/emulated") == trees_root() / "cells" / "emulated.yaml"

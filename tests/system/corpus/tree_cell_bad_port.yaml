@@ -1,0 +1,3 @@
+variant: x
+cell: support/cell_bad_port.yaml
+tree: {success: {}}

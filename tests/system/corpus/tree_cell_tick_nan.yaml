@@ -1,0 +1,3 @@
+variant: x
+cell: support/cell_tick_nan.yaml
+tree: {success: {}}

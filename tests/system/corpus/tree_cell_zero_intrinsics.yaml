@@ -1,0 +1,3 @@
+variant: x
+cell: support/cell_zero_intrinsics.yaml
+tree: {success: {}}

@@ -1,0 +1,3 @@
+variant: x
+part: support/part_hole_outside.yaml
+tree: {success: {}}

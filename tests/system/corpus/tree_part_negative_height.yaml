@@ -1,0 +1,3 @@
+variant: x
+part: support/part_negative_height.yaml
+tree: {success: {}}

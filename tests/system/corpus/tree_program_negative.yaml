@@ -1,0 +1,3 @@
+variant: x
+tree:
+  screw: {program: -7}

@@ -1,0 +1,3 @@
+variant: x
+tree:
+  approach_hole: {speed: 0}

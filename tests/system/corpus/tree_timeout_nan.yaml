@@ -1,0 +1,3 @@
+variant: x
+tree:
+  timeout: {seconds: .nan, child: {success: {}}}

@@ -1,0 +1,2 @@
+variant: ../../..
+tree: {success: {}}
