@@ -188,7 +188,11 @@ class Journal:
         self._lock: WriterLock | None = None
         db: sqlite3.Connection | None = None
         if not readonly and self.path != ":memory:":
-            Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+            try:
+                Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise JournalError(f"journal {self.path}: cannot create its folder ({exc.strerror or exc}); "
+                                   "name a folder this user can write to with --out or --journal") from None
             self._lock = WriterLock.acquire(self.path, "journal")  # before SQLite touches the file
         try:
             db = self._connect_readonly() if readonly else sqlite3.connect(self.path)

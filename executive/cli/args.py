@@ -14,14 +14,23 @@ class UsageError(UserError):
     """A command-line argument that cannot be used."""
 
 
+def _number(text: str, kind: type[float] | type[int]) -> float:
+    """``text`` as a number written in ASCII: Python would also read other scripts' digits
+    (``'١٢'`` is 12), which a person checking a command line cannot be expected to read."""
+    try:
+        if not text.isascii():
+            raise ValueError(text)
+        return kind(text)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise argparse.ArgumentTypeError(f"expected {what} (ASCII digits), got {text!r}") from None
+
+
 def positive_float(text: str) -> float:
     """argparse ``type=`` for a time or a rate: a finite number > 0. ``nan`` would pass every
     comparison and so disable a limit, ``inf`` would freeze the virtual clock, 0 would silently
     mean the default."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    value = _number(text, float)
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     if value <= 0:
@@ -31,10 +40,7 @@ def positive_float(text: str) -> float:
 
 def positive_int(text: str) -> int:
     """argparse ``type=`` for a count (cycles, jobs, repeats): an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    value = int(_number(text, int))
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
     return value
@@ -63,10 +69,7 @@ def non_negative_float(text: str) -> float:
 
 def finite_float(text: str) -> float:
     """argparse ``type=`` for any finite number (NaN and inf are refused)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    value = _number(text, float)
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
@@ -79,10 +82,7 @@ MAX_SEED = 2**63 - 1
 def seed(text: str) -> int:
     """argparse ``type=`` for a seed: an integer 0..2**63-1 (a negative or larger seed cannot be
     journaled or drawn from)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    value = int(_number(text, int))
     if not 0 <= value <= MAX_SEED:
         raise argparse.ArgumentTypeError(f"must lie in 0..{MAX_SEED}, got {text!r}")
     return value

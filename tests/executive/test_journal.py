@@ -305,3 +305,14 @@ def test_a_journal_missing_one_of_its_tables_is_refused_not_listed_as_empty(tmp_
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stdout + r.stderr
     assert "attempts" in r.stderr and "damaged" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("out", ["/proc/nope/out", "/dev/null/x"])
+def test_an_output_folder_that_cannot_be_made_is_bad_input_not_an_internal_error(out):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "screwdrive.executive.cli", "run", "demo", "--quiet", "--out", out],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "cannot create its folder" in r.stderr and "Traceback" not in r.stderr

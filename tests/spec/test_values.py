@@ -232,7 +232,8 @@ def test_a_scenario_name_must_stay_one_folder_name(tmp_path):
 def test_cell_tick_hz_must_be_finite_and_positive(tmp_path):
     for value, message in ((".nan", "cell.tick_hz: expected a finite number, got nan"),
                            (".inf", "cell.tick_hz: expected a finite number, got inf"),
-                           ("0", "cell.tick_hz must be > 0, got 0")):
+                           ("0", "cell.tick_hz must be > 0 and <= 1000, got 0"),
+                           ("5000", "cell.tick_hz must be > 0 and <= 1000, got 5000")):
         f = _write(tmp_path, "cell.yaml", SIM_CELL.replace("tick_hz: 20\n", f"tick_hz: {value}\n"))
         assert _one_error(lambda f=f: read_cell_file(f)) == f"{f}:7:10: {message}"
 

@@ -102,3 +102,10 @@ def test_flags_that_would_stall_a_run_or_mean_nothing_are_refused(argv: list[str
         cli.main(argv)
     assert stop.value.code == Exit.INVALID
     assert "error: argument" in capsys.readouterr().err
+
+
+def test_numbers_in_flags_are_ascii_digits(capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["run", "demo", "--setup-timeout", "١٢"])  # Python's float() would read 12
+    assert stop.value.code == Exit.INVALID
+    assert "ASCII digits" in capsys.readouterr().err
