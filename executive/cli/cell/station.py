@@ -13,6 +13,9 @@ station.yaml::
     gripper_pin: 27          # GPIO of the gripper's closed sensor; omit: always closed
     emulated: false          # true: serve rendered images of `cell:`'s part instead (rehearsal)
     cell: trees/cells/emulated.yaml
+    request_timeout_s: 10    # a whole request must arrive within this (a slow client is cut off)
+    idle_timeout_s: 60       # a connection that sends nothing is closed after this
+    max_connections: 8       # connection workers; one more gets `busy` and is closed
 """
 
 from __future__ import annotations
