@@ -19,6 +19,7 @@ from screwdrive.behaviours import keys
 from screwdrive.behaviours.frames import flange_for, offset_along_tool, pose_distance
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.device_job import DeviceJob, P, Step
+from screwdrive.behaviours.framework.gated import GatedDecorator
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
 from screwdrive.behaviours.results import HoleResult
 from screwdrive.devices.interfaces import DeviceError, JobState, TighteningResult
@@ -55,7 +56,7 @@ def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
 
 @register("for_each_hole", kind="decorator", reads=(keys.HOLE_TARGETS,),
           writes=(keys.CURRENT_HOLE, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
-class ForEachHole(py_trees.decorators.Decorator):
+class ForEachHole(GatedDecorator):
     """Runs its child once per registered hole, in the part file's order, with the hole's id in
     /holes/current. Skips holes the cycle's record has as finished (ok, nok, or flagged for the
     operator), so a resumed cycle never redoes one. A child failure marks the hole NOK (in the
@@ -82,18 +83,10 @@ class ForEachHole(py_trees.decorators.Decorator):
         self._order = [h for h in part_order if h in targets]
         self._advance()
 
-    def tick(self):
-        """py_trees' Decorator.tick, except that the child is not ticked when no hole is left to do
-        (a resumed cycle whose holes are all finished): it would run without a current hole."""
-        if self.status != Status.RUNNING:
-            self.initialise()
-        if self._current is not None:
-            yield from self.decorated.tick()
-        new_status = self.update()
-        if new_status != Status.RUNNING:
-            self.stop(new_status)
-        self.status = new_status
-        yield self
+    def child_may_run(self) -> bool:
+        """Not when no hole is left to do (a resumed cycle whose holes are all finished): the child
+        would run without a current hole."""
+        return self._current is not None
 
     def update(self) -> Status:
         if self._current is None:

@@ -7,7 +7,6 @@ count in memory would grant a fresh budget on every restart.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
 from py_trees import behaviour, composites, decorators
@@ -16,6 +15,7 @@ from py_trees.common import Access, ComparisonExpression, OneShotPolicy, Paralle
 from screwdrive.behaviours import keys
 from screwdrive.behaviours.basic import COMPARISONS, STATUSES
 from screwdrive.behaviours.framework.context import Context
+from screwdrive.behaviours.framework.gated import GatedDecorator
 from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
 from screwdrive.behaviours.screwing import ForEachHole
 from screwdrive.spec.schema import Invalid, PositiveInt, Range
@@ -81,7 +81,7 @@ def _guard(name, child, p: GuardParams, ctx):
     return decorators.EternalGuard(name=name, child=child, condition=condition, blackboard_keys={p.key})
 
 
-class RecordedRetry(decorators.Retry):
+class RecordedRetry(GatedDecorator, decorators.Retry):
     """py_trees' Retry whose failures are counted in the cycle's record (``ctx.record``), so a
     stopped and resumed run continues the count instead of starting a fresh budget.
 
@@ -116,18 +116,10 @@ class RecordedRetry(decorators.Retry):
         self.failures = self.ctx.record.counter(self.key)
         self._spent = self.failures >= self.num_failures
 
-    def tick(self) -> Iterator[behaviour.Behaviour]:
-        """py_trees' Decorator.tick, except that a child whose budget was spent before this entry
-        (by an earlier run of the same cycle) is not ticked: that would be one more try."""
-        if self.status != Status.RUNNING:
-            self.initialise()
-        if not self._spent:
-            yield from self.decorated.tick()
-        new_status = self.update()
-        if new_status != Status.RUNNING:
-            self.stop(new_status)
-        self.status = new_status
-        yield self
+    def child_may_run(self) -> bool:
+        """Not when the budget was spent before this entry (by an earlier run of the same cycle):
+        that would be one more try."""
+        return not self._spent
 
     def update(self) -> Status:
         of = f"{self.failures} failure from {self.num_failures}"
