@@ -197,12 +197,15 @@ class Cell:
                 problems.append(f"{role}: {type(exc).__name__}: {exc}")
         return problems
 
-    def operator_ack(self) -> bool:
-        """Has an operator acknowledged since the latest stop began? Asked of the workstation (the
-        twin's reads its scenario's ``operator_ack`` events); a station without an acknowledge
-        button answers False."""
-        acked = getattr(self.workstation, "operator_acked", None)
-        return bool(acked()) if callable(acked) else False
+    def operator_acknowledged(self, since: float) -> bool:
+        """Has an operator acknowledged at or after clock time ``since``? The workstation answers when
+        its link offers an acknowledge button (the twin's reads its scenario's ``operator_ack``
+        events); beside a station without one, a simulated world's scenario operator answers
+        through the probe (an emulated cell); otherwise nobody can, and the answer is no."""
+        station_ack = getattr(self.workstation, "operator_acknowledged", None)
+        if callable(station_ack):
+            return bool(station_ack(since))
+        return self.probe.operator_acknowledged(since) if self.probe is not None else False
 
 
 @dataclass

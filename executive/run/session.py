@@ -7,7 +7,6 @@ import concurrent.futures
 import contextlib
 import re
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -118,19 +117,6 @@ def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
     return variant.cell or trees_root() / DEFAULT_CELL
 
 
-def _operator_ack(cell: Cell) -> Callable[[float], bool]:
-    """Operator acknowledgements come from the workstation (its acknowledge button) when its link
-    offers one; the twin's workstation answers from its scenario's ``operator_ack`` events. A
-    simulated world beside a station without a button (an emulated cell) has the scenario's
-    operator answer through the probe."""
-    station_ack = getattr(cell.workstation, "operator_acknowledged", None)
-    if callable(station_ack):
-        return station_ack
-    if cell.probe is not None:
-        return cell.probe.operator_acknowledged
-    return lambda since: False
-
-
 def _is_scenario(value: object) -> TypeIs[Scenario]:
     """A loaded scenario (not a path or a name of one), told apart without importing the twin when
     no scenario was asked for."""
@@ -204,7 +190,7 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
         raise
     executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
     ctx = Context(clock=clock, cell=the_cell, part=part, record=jr, variant=variant.variant,
-                  settings=dict(variant.parameters), executor=executor, operator_ack=_operator_ack(the_cell),
+                  settings=dict(variant.parameters), executor=executor, operator_ack=the_cell.operator_acknowledged,
                   probe=the_cell.probe)
     bt = build_tree(variant, ctx)
     ctx.tick_source = lambda: bt.count

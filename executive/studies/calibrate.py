@@ -156,9 +156,10 @@ def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict 
     ``geometry.twin_truth`` first (see SimWorld), so the calibrated values do not move the truth.
     """
     from screwdrive.devices.cell import default_cell_path
+    from screwdrive.spec import schema
 
     sp = Path(src) if src else default_cell_path()
-    data = yaml.safe_load(sp.read_text())
+    data = schema.plain(schema.load(sp))  # the bounded reader every user file goes through
     if sp.resolve().parent != dst.resolve().parent:
         for key in ("part", "noise_profile"):
             if data.get(key) and not Path(data[key]).is_absolute():

@@ -63,11 +63,6 @@ class CycleResult:
         return self.summary["safety_stops"]
 
     @property
-    def truth(self) -> TruthProbe | None:
-        """Alias of ``probe``: the twin's truth (screwed holes, counters, events); None on a real cell."""
-        return self.probe
-
-    @property
     def twin(self) -> SimWorld:
         """The whole simulated world (placement, docking error, faults, attempts), for twin-only
         studies and tests; a ValueError on a real cell."""

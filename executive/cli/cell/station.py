@@ -24,21 +24,16 @@ import argparse
 import logging
 import sys
 
-import yaml
-
 from screwdrive.executive.run.runner import wait_for_signal
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from screwdrive.devices.station.protocol import StationConfigError
     from screwdrive.devices.station.server import StationServiceConfig, make_station_server
+    from screwdrive.spec import schema
 
-    try:
-        with open(args.config, encoding="utf-8") as f:
-            raw = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        print(f"error: cannot read {args.config}: {exc}", file=sys.stderr)
-        return 2
+    # the bounded, located reader every user file goes through (a FIFO or an alias bomb is refused)
+    raw = schema.plain(schema.load(args.config)) or {}
     try:
         cfg = StationServiceConfig.from_dict(raw)
     except StationConfigError as exc:

@@ -251,8 +251,8 @@ faults:
   - {kind: operator_ack, at: {time: 4.0}}
 """)
     clock.advance(0.6)
-    assert cell.operator_ack()  # no stop yet: the early ack counts
+    assert cell.workstation.operator_acked()  # no stop yet: the early ack counts
     clock.advance(1.0)
-    assert not cell.operator_ack()  # the stop at 1.0 s needs a new ack
+    assert not cell.workstation.operator_acked()  # the stop at 1.0 s needs a new ack
     clock.advance(3.0)
-    assert cell.operator_ack()
+    assert cell.workstation.operator_acked()

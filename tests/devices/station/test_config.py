@@ -43,3 +43,17 @@ def test_service_config_errors_name_the_setting(raw, words, monkeypatch):
     with pytest.raises(StationConfigError) as info:
         StationServiceConfig.from_dict(raw)
     assert words in str(info.value)
+
+
+def test_station_serve_reads_its_config_through_the_bounded_reader(tmp_path):
+    """A FIFO given as station.yaml used to block `station serve` forever on open()."""
+    import os
+    import subprocess
+    import sys
+
+    fifo = tmp_path / "station.yaml"
+    os.mkfifo(fifo)
+    r = subprocess.run([sys.executable, "-m", "screwdrive.executive.cli", "station", "serve", "--config", str(fifo)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert f"{fifo}:1:1: is a FIFO" in r.stderr and "Traceback" not in r.stderr
