@@ -20,12 +20,17 @@ from screwdrive.behaviours.frames import (
     hole_target_from_image_mm,
     hole_target_from_plane,
     part_in_ws,
+    planar,
     pose_distance,
+    tilt_and_yaw,
+    turned_to_flange,
+    ws_in_base_docked,
 )
 from screwdrive.behaviours.framework.compute import start_compute
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.device_job import DeviceJob, Step
 from screwdrive.behaviours.framework.registry import NodeParams, NoParams, register
+from screwdrive.behaviours.results import StationCheck
 from screwdrive.behaviours.station import resolve_method
 from screwdrive.devices.interfaces import DeviceError
 from screwdrive.perception.geometry import compose, invert
@@ -159,19 +164,33 @@ class DetectHoles(DeviceJob["DetectHoles.Params"]):
 
 
 @register("register_holes", reads=(keys.HOLE_DETECTIONS, keys.ARM_FRAME, keys.STATION_POSE),
-          writes=(keys.HOLE_REGISTRATION, keys.HOLE_TARGETS), category="arm")
+          writes=(keys.HOLE_REGISTRATION, keys.HOLE_TARGETS, keys.STATION_CHECK), category="arm")
 class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
     """Registers the CAD hole pattern to the detections and computes each hole's screwdriver-tip
     target in the arm base frame. The expected in-image rotation (from the taught workstation pose)
     breaks the pattern's symmetry. Fails on an ``ambiguous`` or ``failed`` registration, or (with
     ``require_all_visible``) when a hole still to be screwed was not itself detected — a hole
     hidden by glare is re-imaged rather than guessed — or (default method only) when the
-    residual exceeds ``max_rms_px``."""
+    residual exceeds ``max_rms_px``. Each target is turned about the tool axis by ``tool_turn``
+    (default ``view``: the flange keeps its imaging orientation). With a plane pose it also checks
+    the station's tilt against the registered plane (``/station/check``: the tilt refined by the
+    registered yaw, and whether the two agree within ``station_check_deg``; a disagreement is
+    reported, not a failure: the targets come from the arm's own view)."""
 
     class Params(NodeParams):
         method: Literal["auto", "paper", "default"] = "auto"
         require_all_visible: bool = True
         max_rms_px: Positive = 3.0
+        # How the tool is turned about its axis at each hole. `view` (default): the flange keeps
+        # the orientation it had while imaging, so what a camera/TCP calibration cannot separate
+        # (the two mounts' translation residuals) cancels at the tip; the bit is round, so the
+        # turn does not matter to the screw. `part`: the tool's x along the part's x.
+        tool_turn: Literal["view", "part"] = "view"
+        # The station tilt is checked against the registered plane: beyond this on either axis it
+        # is reported as wrong. The two differ by the floor's slope under the docked platform
+        # (up to 0.23 deg on a DIN 18202 finished floor) besides both estimates' errors, so the
+        # check catches a station estimate gone wrong (an edge on the jaws: degrees), not 0.03 deg.
+        station_check_deg: Positive = 0.5
 
     def steps(self) -> list[Step]:
         if _have_targets(self.bb):
@@ -226,12 +245,41 @@ class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
             else:
                 self.feedback_message = "registration gave neither a plane pose nor mm positions"
                 return Status.FAILURE
+        if self.params.tool_turn == "view":
+            R_B_F = compose(T_B_C, invert(self.ctx.require_cell().calibration.T_F_C.T))[:3, :3]
+            T_F_TCP = self.ctx.require_cell().calibration.T_F_TCP.T
+            targets = {h: turned_to_flange(T, R_B_F, T_F_TCP) for h, T in targets.items()}
         self.bb.set(keys.HOLE_TARGETS, targets)
+        check = None
+        if reg.plane_pose is not None and self.bb.exists(keys.STATION_POSE):
+            check = self._station_check(T_B_C, reg.plane_pose.T_C_P)
+            self.bb.set(keys.STATION_CHECK, check)
         base = self.ctx.require_cell().base
         self.ctx.record.save_registration(targets, base.pose(), base.state().docked_marker or "", reg.method)
         self.feedback_message = (f"{len(reg.matches)} of {len(reg.hole_ids)} holes matched, rms {reg.rms_px:.2f} px"
                                  f" ({reg.method})")
+        if check is not None and not check.ok:
+            self.feedback_message += (f"; WARNING: the station tilt disagrees with the arm's view by "
+                                      f"{check.disagreement_deg[0]:+.2f}° / {check.disagreement_deg[1]:+.2f}° "
+                                      f"(roll / pitch, bound {check.bound_deg}°)")
         return Status.SUCCESS
+
+    def _station_check(self, T_B_C: np.ndarray, T_C_P: np.ndarray) -> StationCheck:
+        cell = self.ctx.require_cell()
+        cal = cell.calibration
+        station = self.bb.get(keys.STATION_POSE)
+        T_B_WS = cal.T_B_WS.T
+        if cell.geometry is not None:  # where the base says it docked, in the plane
+            T_B_WS = ws_in_base_docked(T_B_WS, cell.geometry.T_M_B.T, planar(*cell.markers[cal.marker].dock_pose),
+                                       cell.base.pose())
+        roll_a, pitch_a, yaw = tilt_and_yaw(compose(invert(T_B_WS), T_B_C, T_C_P))
+        yaw -= tilt_and_yaw(cal.T_WS_P_nominal(self.ctx.require_part()))[2]
+        k = {spec.measures: spec.yaw_coupling for spec in cal.stations.values()}
+        refined = (station.roll_deg + k.get("roll", 0.0) * yaw, station.pitch_deg + k.get("pitch", 0.0) * yaw)
+        dis = (refined[0] - roll_a, refined[1] - pitch_a)
+        bound = self.params.station_check_deg
+        return StationCheck((station.roll_deg, station.pitch_deg), refined, (roll_a, pitch_a), yaw, dis, bound,
+                            bool(abs(dis[0]) <= bound and abs(dis[1]) <= bound))
 
     @staticmethod
     def _paper_depth(T_C_P_prior: np.ndarray, hole) -> float:

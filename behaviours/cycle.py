@@ -11,13 +11,15 @@ from screwdrive.behaviours.framework.registry import NodeParams, register
 from screwdrive.spec.schema import Positive
 
 
-@register("finish", reads=(keys.HOLE_RESULTS,), category="cycle")
+@register("finish", reads=(keys.HOLE_RESULTS, keys.HOLE_PLAN), category="cycle")
 class Finish(DeviceJob["Finish.Params"]):
     """Parks the arm at the cell's home joints, undocks if asked, and succeeds only when every
-    hole of the part is OK in the cycle's record (otherwise FAILURE naming the holes that are not).
-    Parking is skipped when the arm is already home.
+    hole to screw (for_each_hole's /holes/plan, else every hole of the part) is OK in the cycle's
+    record (otherwise FAILURE naming the holes that are not). Parking is skipped when the arm is
+    already home.
 
-    Blackboard: reads /holes/results (declared for the tracer; the verdict is the record's)."""
+    Blackboard: reads /holes/results (declared for the tracer; the verdict is the record's),
+    /holes/plan."""
 
     class Params(NodeParams):
         park: bool = True
@@ -44,7 +46,10 @@ class Finish(DeviceJob["Finish.Params"]):
         return self._verdict()
 
     def _verdict(self) -> Status:
-        holes = self.ctx.part.hole_ids if self.ctx.part is not None else []
+        if self.bb.exists(keys.HOLE_PLAN):
+            holes = list(self.bb.get(keys.HOLE_PLAN))
+        else:
+            holes = self.ctx.part.hole_ids if self.ctx.part is not None else []
         statuses = {h: self.ctx.record.hole_status(h) for h in holes}
         bad = {h: s or "not done" for h, s in statuses.items() if s != "ok"}
         if bad:

@@ -56,3 +56,42 @@ def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """(translation m, rotation rad) between two poses."""
     d = invert(T_a) @ T_b
     return float(np.linalg.norm(d[:3, 3])), float(np.linalg.norm(Rotation.from_matrix(d[:3, :3]).as_rotvec()))
+
+
+def turned_to_flange(T_B_TCP: np.ndarray, R_B_F: np.ndarray, T_F_TCP: np.ndarray) -> np.ndarray:
+    """``T_B_TCP`` turned about its own z (the tool axis, so the hole's axis and point are kept) to
+    where the flange's orientation comes closest to ``R_B_F``.
+
+    The bit is round: its turn about its axis does not matter to the screw. Turned so the flange
+    keeps the orientation it had when the camera saw the hole, the tip reaches the hole through the
+    camera-to-tool product a calibration measures; a quarter turn between viewing and screwing
+    would instead carry the camera's and the tip's translation residuals to the tip separately."""
+    R_t = T_B_TCP[:3, :3]
+    M = R_t.T @ (np.asarray(R_B_F, float) @ np.asarray(T_F_TCP, float)[:3, :3])  # wanted, in the target frame
+    theta = float(np.arctan2(M[1, 0] - M[0, 1], M[0, 0] + M[1, 1]))
+    return compose(T_B_TCP, make_pose(Rotation.from_rotvec([0.0, 0.0, theta]), (0.0, 0.0, 0.0)))
+
+
+def planar(x: float, y: float, yaw_deg: float) -> np.ndarray:
+    """A platform pose on the floor: x, y (m) and yaw (deg)."""
+    return make_pose(Rotation.from_euler("z", yaw_deg, degrees=True), (x, y, 0.0))
+
+
+def flattened(T: np.ndarray) -> np.ndarray:
+    """The planar part (x, y, yaw) of a platform pose: what a mobile base's localisation knows."""
+    yaw = float(np.degrees(np.arctan2(T[1, 0], T[0, 0])))
+    return planar(float(T[0, 3]), float(T[1, 3]), yaw)
+
+
+def ws_in_base_docked(T_B_WS: np.ndarray, T_M_B: np.ndarray, T_map_M_nominal: np.ndarray,
+                      T_map_M_reported: np.ndarray) -> np.ndarray:
+    """T_B_WS after a dock that ended ``T_map_M_reported`` instead of the taught ``T_map_M_nominal``
+    (the workstation stays put in the map; the arm base moved with the platform, in the plane)."""
+    T_map_WS = compose(T_map_M_nominal, T_M_B, T_B_WS)
+    return compose(invert(T_M_B), invert(flattened(T_map_M_reported)), T_map_WS)
+
+
+def tilt_and_yaw(T_WS_P: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in degrees of a part pose in WS, in ``part_in_ws``'s convention."""
+    r, p, y = Rotation.from_matrix(T_WS_P[:3, :3]).as_euler("xyz", degrees=True)
+    return float(r), float(p), float(y)

@@ -21,6 +21,25 @@ class StationPose:
 
 
 @dataclass(frozen=True)
+class StationCheck:
+    """The station's tilt against what the arm camera saw, once the holes are registered.
+
+    ``refined_deg`` is the station's (roll, pitch) with each camera's yaw coupling removed at the
+    yaw the arm registered (``yaw_deg``, in WS); ``arm_deg`` the registered plane's roll and pitch
+    in WS through the taught base-to-workstation pose, corrected for the docking offset the base
+    reports (planar: a floor's slope under the platform is in it). ``ok``: they agree within
+    ``bound_deg`` on both axes."""
+
+    station_deg: tuple[float, float]
+    refined_deg: tuple[float, float]
+    arm_deg: tuple[float, float]
+    yaw_deg: float
+    disagreement_deg: tuple[float, float]
+    bound_deg: float
+    ok: bool
+
+
+@dataclass(frozen=True)
 class HoleResult:
     """One hole's outcome in this cycle (a new one replaces it on each change: ``dataclasses.replace``)."""
 

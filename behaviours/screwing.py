@@ -8,8 +8,8 @@ result before anything else happens to that hole.
 
 from __future__ import annotations
 
-from dataclasses import replace
-from typing import Annotated, Literal
+from dataclasses import field, replace
+from typing import Literal
 
 import numpy as np
 import py_trees
@@ -23,7 +23,8 @@ from screwdrive.behaviours.framework.gated import GatedDecorator
 from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, register
 from screwdrive.behaviours.results import HoleResult
 from screwdrive.devices.interfaces import DeviceError, JobState, TighteningResult
-from screwdrive.spec.schema import Invalid, NonNegative, Positive, Range, ordered
+from screwdrive.perception.part import HoleSettings, Part, Program
+from screwdrive.spec.schema import Invalid, NonNegative, Positive, ordered
 
 #: A hole whose verdict is one of these is finished for this cycle.
 FINISHED = ("ok", "nok", "operator")
@@ -54,21 +55,55 @@ def _deepest_failure(node: py_trees.behaviour.Behaviour) -> str:
     return best
 
 
-@register("for_each_hole", kind="decorator", reads=(keys.HOLE_TARGETS,),
-          writes=(keys.CURRENT_HOLE, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
-class ForEachHole(GatedDecorator):
-    """Runs its child once per registered hole, in the part file's order, with the hole's id in
-    /holes/current. Skips holes the cycle's record has as finished (ok, nok, or flagged for the
-    operator), so a resumed cycle never redoes one. A child failure marks the hole NOK (in the
-    record and /holes/results), or ``operator`` when it left a tightening of unknown outcome (an
-    attempt still open); then ``on_failure: continue`` goes on with the next hole and
-    ``stop`` fails the cycle. Succeeds once every hole is finished; its feedback names the holes
-    that are not OK.
+def hole_plan(part: Part | None, holes: list[str] | None = None,
+              overrides: dict[str, HoleSettings] | None = None) -> dict[str, HoleSettings]:
+    """The holes to screw, in order (``holes``, else every hole of the part in its file's order),
+    each with its settings: the tree's override over the part file's."""
+    order = list(holes) if holes is not None else (part.hole_ids if part is not None else [])
+    out = {}
+    for h in order:
+        base = part.hole(h).settings if part is not None and h in part.hole_ids else HoleSettings()
+        out[h] = (overrides or {}).get(h, HoleSettings()).over(base)
+    return out
 
-    Blackboard: reads /holes/targets; writes /holes/current, /holes/results, /cycle/phase."""
+
+def _window_text(low: float | None, high: float | None) -> str:
+    return f"[{'-' if low is None else f'{low:g}'}, {'-' if high is None else f'{high:g}'}] N·m"
+
+
+def current_settings(bb, hole_id: str) -> HoleSettings:
+    """The hole's settings from /holes/plan (all None outside a for_each_hole)."""
+    plan = bb.get(keys.HOLE_PLAN) if bb.exists(keys.HOLE_PLAN) else None
+    return (plan or {}).get(hole_id) or HoleSettings()
+
+
+@register("for_each_hole", kind="decorator", reads=(keys.HOLE_TARGETS,),
+          writes=(keys.CURRENT_HOLE, keys.HOLE_PLAN, keys.HOLE_RESULTS, keys.PHASE), category="screwing")
+class ForEachHole(GatedDecorator):
+    """Runs its child once per hole to screw, with the hole's id in /holes/current: the holes of
+    ``holes`` in that order (ids of the part; a subset still registers against the part's whole
+    pattern), else every registered hole in the part file's order. Each hole is screwed with its
+    own settings where given (``overrides`` in the tree over the hole's entry in the part file:
+    ``program``, ``torque_window_nm`` [low, high], ``attempts``), published in /holes/plan for
+    ``screw`` and the outermost ``retry`` below. Skips holes the cycle's record has as finished (ok,
+    nok, or flagged for the operator), so a resumed cycle never redoes one. A child failure marks
+    the hole NOK (in the record and /holes/results), or ``operator`` when it left a tightening of
+    unknown outcome (an attempt still open); then ``on_failure: continue`` goes on with the next
+    hole and ``stop`` fails the cycle. Succeeds once every hole is finished; its feedback names the
+    holes that are not OK.
+
+    Blackboard: reads /holes/targets; writes /holes/current, /holes/plan, /holes/results, /cycle/phase."""
 
     class Params(NodeParams):
         on_failure: Literal["continue", "stop"] = "continue"
+        holes: list[str] | None = None  # the part's hole ids to screw, in order; None: every hole
+        overrides: dict[str, HoleSettings] = field(default_factory=dict)  # hole id -> its settings
+
+        def spec_check(self) -> list[Invalid]:
+            """The ids themselves (known to the part, each once) are checked where the part is known."""
+            if self.holes is not None and not self.holes:
+                return [("holes", "holes: an empty list screws nothing; leave it out for every hole")]
+            return []
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, params: Params, ctx: Context):
         super().__init__(name=name, child=child)
@@ -79,8 +114,12 @@ class ForEachHole(GatedDecorator):
 
     def initialise(self) -> None:
         targets = self.bb.get(keys.HOLE_TARGETS) if self.bb.exists(keys.HOLE_TARGETS) else {}
-        part_order = self.ctx.part.hole_ids if self.ctx.part is not None else list(targets)
-        self._order = [h for h in part_order if h in targets]
+        holes = self.params.holes
+        if holes is None and self.ctx.part is None:
+            holes = list(targets)
+        plan = hole_plan(self.ctx.part, holes, self.params.overrides)
+        self.bb.set(keys.HOLE_PLAN, plan)
+        self._order = [h for h in plan if h in targets]
         self._advance()
 
     def child_may_run(self) -> bool:
@@ -223,11 +262,12 @@ class Retract(_HoleMotion["Retract.Params"]):
         return [] if self._at(pre) else [self._move(pre, self.params.speed, self.params.acceleration)]
 
 
-@register("screw", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS), writes=(keys.HOLE_RESULTS,),
+@register("screw", reads=(keys.CURRENT_HOLE, keys.HOLE_TARGETS, keys.HOLE_PLAN), writes=(keys.HOLE_RESULTS,),
           category="screwing")
 class Screw(DeviceJob["Screw.Params"]):
     """Tightens the current hole with controller ``program``. OK only when the controller says OK
-    and the final torque is inside [torque_min_nm, torque_max_nm] (when given).
+    and the final torque is inside [torque_min_nm, torque_max_nm] (when given). A hole's own
+    program or torque window in /holes/plan (for_each_hole's ``overrides``, the part file) wins.
 
     Already done when the cycle's record has the hole as OK. The attempt is recorded before the
     start and its result, with the hole's verdict, before this leaf reports. A seated screw outside
@@ -241,11 +281,11 @@ class Screw(DeviceJob["Screw.Params"]):
     operator with the attempt finished as ``unknown``. Preempted mid-tightening, it aborts the
     rundown.
 
-    Blackboard: reads /holes/current, /holes/targets; writes /holes/results."""
+    Blackboard: reads /holes/current, /holes/targets, /holes/plan; writes /holes/results."""
 
     class Params(NodeParams):
         # EDU 2AE-class controllers number programs 0-99, a K-DUCER 1-200; the controller refuses the rest
-        program: Annotated[int, Range(ge=0, le=200)]
+        program: Program
         torque_min_nm: Positive | None = None
         torque_max_nm: Positive | None = None
 
@@ -258,17 +298,22 @@ class Screw(DeviceJob["Screw.Params"]):
         self._hole = ""
         self._attempt_id: int | None = None
         self._seq_before: int | None = None
+        self._program = params.program
+        self._window: tuple[float | None, float | None] = (params.torque_min_nm, params.torque_max_nm)
 
     # -- steps ------------------------------------------------------------------------------
     def steps(self) -> list[Step]:
         self._hole, self._attempt_id = self.bb.get(keys.CURRENT_HOLE), None
+        own = current_settings(self.bb, self._hole)
+        self._program = own.program if own.program is not None else self.params.program
+        self._window = own.torque_window_nm or (self.params.torque_min_nm, self.params.torque_max_nm)
         record, driver = self.ctx.record, self.ctx.require_cell().screwdriver
         if record.hole_status(self._hole) == "ok":
             return []
         self._recheck_open_attempt()
         if record.hole_status(self._hole) in FINISHED:
             return []
-        return [lambda: driver.select_program(self.params.program), self._start]
+        return [lambda: driver.select_program(self._program), self._start]
 
     def _start(self):
         driver = self.ctx.require_cell().screwdriver
@@ -277,7 +322,7 @@ class Screw(DeviceJob["Screw.Params"]):
         target = self.bb.get(keys.HOLE_TARGETS)[self._hole]
         # Recorded before the screwdriver turns: a crash from here on leaves an open attempt that
         # the next entry re-checks instead of screwing blindly.
-        self._attempt_id = self.ctx.record.start_attempt(self._hole, self.params.program, target, self._seq_before)
+        self._attempt_id = self.ctx.record.start_attempt(self._hole, self._program, target, self._seq_before)
         return driver.start()
 
     def _recheck_open_attempt(self) -> None:
@@ -378,8 +423,8 @@ class Screw(DeviceJob["Screw.Params"]):
 
     def _record(self, attempt_id: int, result: TighteningResult, recovered: bool = False) -> bool:
         """Record a tightening result; True when it counts as OK (controller OK and in the window)."""
-        in_window = ((self.params.torque_min_nm is None or result.torque_nm >= self.params.torque_min_nm)
-                     and (self.params.torque_max_nm is None or result.torque_nm <= self.params.torque_max_nm))
+        low, high = self._window
+        in_window = (low is None or result.torque_nm >= low) and (high is None or result.torque_nm <= high)
         ok = bool(result.ok and in_window)
         code = "TORQUE_WINDOW" if result.ok and not in_window else result.code
         attained, misalignment = self._attained()
@@ -395,7 +440,7 @@ class Screw(DeviceJob["Screw.Params"]):
                               attained_pose=attained, misalignment_mm=misalignment, result_seq=result.seq,
                               hole_status=verdict,
                               hole_message="" if ok or verdict is None else
-                              f"torque {result.torque_nm:.2f} N·m outside the window")
+                              f"torque {result.torque_nm:.2f} N·m outside the window {_window_text(low, high)}")
         attempts = record.attempt_count(self._hole)
         _update_result(self.bb, self._hole, result="ok" if ok else "pending", attempts=attempts,
                        torque_nm=result.torque_nm, angle_deg=result.angle_deg, code=code,

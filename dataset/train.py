@@ -82,8 +82,9 @@ def lights_for(seed: int, off_fraction: float) -> bool:
 
 
 # Looks kept out of training by default, so the evaluation has looks the model never saw: a dark
-# part (a material change) and a colour cast (a camera setting change).
-HELD_OUT_LOOKS = ("dark_anodised", "warm_white_balance")
+# part (a material change) and a colour cast (a camera setting change); and two added after the
+# shipped model was trained and the gates tuned: a coloured part and a backdrop brighter than it.
+HELD_OUT_LOOKS = ("dark_anodised", "warm_white_balance", "blue_anodised", "bright_backdrop")
 
 
 def parse_looks(text: str) -> tuple[str, ...]:

@@ -77,6 +77,9 @@ class StationCameraSpec:
     intrinsics: IntrinsicsSpec
     measures: Literal["roll", "pitch"]  # which WS angle this camera's edge tilt gives
     delta_cal_deg: float = 0.0  # eq. 10 offset: theta_cal = theta + delta
+    # deg of this camera's tilt error per deg of part yaw (the edge seen in perspective from below
+    # the top face); fitted with delta by `calibrate angle` from placements at several yaws
+    yaw_coupling: Annotated[float, Range(ge=-1.0, le=1.0)] = 0.0
     k1: float = 1.0  # mm per px (Alg. 1 line 25)
     k2: float = 0.0  # mm
     y_ref_px: float = 0.0

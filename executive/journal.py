@@ -37,7 +37,8 @@ import io
 import json
 import sqlite3
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -49,7 +50,9 @@ from screwdrive.spec.errors import UserError
 if TYPE_CHECKING:
     from screwdrive.behaviours.framework.record import CycleRecord
 
-SCHEMA_VERSION = 1
+#: 2: wall timestamps in UTC per cycle and attempt, the cell's identity per cycle (older journals are
+#: migrated when written, read with the defaults when only read: :data:`ADDED_COLUMNS`)
+SCHEMA_VERSION = 2
 #: ``PRAGMA application_id`` of a journal ("SCRD"): what tells a journal from another SQLite file
 APPLICATION_ID = 0x53435244
 #: the tables that identify a journal written before the mark existed (with meta's schema_version)
@@ -69,7 +72,12 @@ CREATE TABLE IF NOT EXISTS cycles (
     started_wall TEXT NOT NULL,        -- ISO time of day, for people
     finished_at REAL,
     status TEXT NOT NULL DEFAULT 'running',   -- running, success, failure, interrupted, time_limit
-    message TEXT NOT NULL DEFAULT ''
+    message TEXT NOT NULL DEFAULT '',
+    started_utc TEXT NOT NULL DEFAULT '',     -- ISO 8601 UTC wall time ('' in a journal older than schema 2)
+    finished_utc TEXT,
+    cell_name TEXT NOT NULL DEFAULT '',       -- the cell's identity (CellIdentity; '' = not recorded)
+    cell_devices TEXT NOT NULL DEFAULT '',
+    cell_twin TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS attempts (
     id INTEGER PRIMARY KEY,
@@ -88,7 +96,9 @@ CREATE TABLE IF NOT EXISTS attempts (
     result_seq_before INTEGER,         -- the controller's result counter before start (crash re-check)
     result_seq INTEGER,
     started_at REAL NOT NULL,
-    finished_at REAL
+    finished_at REAL,
+    started_utc TEXT NOT NULL DEFAULT '',     -- ISO 8601 UTC wall time ('' in a journal older than schema 2)
+    finished_utc TEXT
 );
 CREATE INDEX IF NOT EXISTS attempts_hole ON attempts(cycle_id, hole_id);
 CREATE TABLE IF NOT EXISTS holes (
@@ -113,7 +123,50 @@ CREATE TABLE IF NOT EXISTS counters (  -- what a tree counts (a retry's failures
     value INTEGER NOT NULL,
     PRIMARY KEY (cycle_id, key)
 );
+CREATE TABLE IF NOT EXISTS hole_plan (  -- the holes a cycle screws, in order, and how (for_each_hole)
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    position INTEGER NOT NULL,         -- 1 = screwed first
+    hole_id TEXT NOT NULL,
+    program INTEGER,                   -- the controller program the hole is screwed with
+    torque_min_nm REAL,                -- the accepted final-torque window (NULL: open end)
+    torque_max_nm REAL,
+    attempts INTEGER,                  -- tightenings allowed before the hole is NOK
+    PRIMARY KEY (cycle_id, hole_id)
+);
+CREATE TABLE IF NOT EXISTS node_status (  -- each node's last status when the run ended (`show --journal`)
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    path TEXT NOT NULL,                -- the node's name and its parents', from the root, '/'-joined
+    status TEXT NOT NULL,              -- SUCCESS, FAILURE, RUNNING, INVALID (never ticked or preempted)
+    message TEXT NOT NULL DEFAULT '',  -- its last feedback message
+    PRIMARY KEY (cycle_id, path)
+);
+CREATE TABLE IF NOT EXISTS operator_actions (  -- what an operator did to the run (the panel), who and when
+    id INTEGER PRIMARY KEY,
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    action TEXT NOT NULL,              -- pause, resume, abort, acknowledge, retry, skip
+    hole_id TEXT NOT NULL DEFAULT '',  -- retry, skip: the hole decided on
+    who TEXT NOT NULL,                 -- the name the operator gave
+    origin TEXT NOT NULL DEFAULT '',   -- where from (the panel client's address)
+    at_utc TEXT NOT NULL,              -- ISO 8601 UTC wall time
+    at REAL NOT NULL,                  -- on the run's clock
+    tick INTEGER,                      -- the tree's tick count when it took effect
+    outcome TEXT NOT NULL DEFAULT ''   -- what it did, or why it was refused
+);
 """
+#: table -> columns (with their declarations) added since schema 1: an older journal gets them with
+#: ALTER TABLE when it is opened to write, and its reader sees their defaults
+ADDED_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
+    "cycles": (("started_utc", "TEXT NOT NULL DEFAULT ''"), ("finished_utc", "TEXT"),
+               ("cell_name", "TEXT NOT NULL DEFAULT ''"), ("cell_devices", "TEXT NOT NULL DEFAULT ''"),
+               ("cell_twin", "TEXT NOT NULL DEFAULT ''")),
+    "attempts": (("started_utc", "TEXT NOT NULL DEFAULT ''"), ("finished_utc", "TEXT")),
+}
+
+
+def utc_now() -> str:
+    """The wall time now, ISO 8601 in UTC to the millisecond (``2026-12-17T17:20:01.250Z``): the
+    clock-relative times say how long, this says when, on any machine's clock."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 class JournalError(UserError):
@@ -140,6 +193,43 @@ class Attempt:
     result_seq: int | None
     started_at: float
     finished_at: float | None
+    started_utc: str = ""  # '' in a journal older than schema 2
+    finished_utc: str | None = None
+
+
+@dataclass(frozen=True)
+class CellIdentity:
+    """Which cell recorded a cycle, so a journal is never taken up on another one by mistake.
+
+    ``name``: the cell file's name (``sim.yaml``); ``devices``: a digest of its resolved device
+    configuration (each role's type and checked options, defaults filled in, secrets left out), so
+    an edited address or a swapped adapter is another cell even under the same file name; ``twin``:
+    on a cell whose devices are all simulated, the world they simulate (``seed 3, scenario
+    nominal``), '' on a real cell. All three empty: not recorded (a journal older than schema 2)."""
+
+    name: str = ""
+    devices: str = ""
+    twin: str = ""
+
+    @property
+    def known(self) -> bool:
+        return bool(self.name or self.devices)
+
+    def differences(self, other: CellIdentity) -> list[str]:
+        """What tells ``other`` from this one, in words (empty: the same cell)."""
+        out: list[str] = []
+        if self.name != other.name:
+            out.append("the cell file")
+        if self.devices != other.devices:
+            out.append("the device configuration")
+        if self.twin != other.twin:
+            out.append("the twin's world")
+        return out
+
+    def __str__(self) -> str:
+        if not self.known:
+            return "an unrecorded cell"
+        return f"{self.name} (devices {self.devices}" + (f"; twin {self.twin})" if self.twin else ")")
 
 
 @dataclass(frozen=True)
@@ -155,6 +245,15 @@ class Cycle:
     finished_at: float | None
     status: str
     message: str
+    started_utc: str = ""  # '' in a journal older than schema 2
+    finished_utc: str | None = None
+    cell_name: str = ""
+    cell_devices: str = ""
+    cell_twin: str = ""
+
+    @property
+    def identity(self) -> CellIdentity:
+        return CellIdentity(self.cell_name, self.cell_devices, self.cell_twin)
 
 
 def _pose_json(T: Any) -> str | None:
@@ -234,11 +333,11 @@ class Journal:
         with db:
             db.executescript(SCHEMA)
             version = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-            if version is None:
-                db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-            elif int(version[0]) > SCHEMA_VERSION:
+            if version is not None and int(version[0]) > SCHEMA_VERSION:
                 raise JournalError(f"{self.path}: journal schema {version[0]} is newer than this "
                                    f"screwdrive ({SCHEMA_VERSION}); upgrade screwdrive")
+            _add_missing_columns(db)  # an older journal: its rows keep the new columns' defaults
+            db.execute("INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
             # the mark: from now on this file is known to be a journal without guessing from its tables
             db.execute(f"PRAGMA application_id={APPLICATION_ID}")
             db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
@@ -266,13 +365,14 @@ class Journal:
         """A journal of an older screwdrive may lack a table the reading code queries: read it
         through a copy in memory that has the current tables too (the file stays untouched)."""
         have = _tables(self._db)
-        if _schema_tables() <= have:
+        if _schema_tables() <= have and not _missing_columns(self._db):
             return
         copy = sqlite3.connect(":memory:")
         self._db.backup(copy)
         self._db.close()
         copy.row_factory = sqlite3.Row
         copy.executescript(SCHEMA)
+        _add_missing_columns(copy)
         self._db = copy
 
     # -- integrity --------------------------------------------------------------------------
@@ -297,12 +397,15 @@ class Journal:
 
     # -- cycles -----------------------------------------------------------------------------
     def begin_cycle(self, variant: str, tree_file: str = "", part: str = "", cell: str = "",
-                    seed: int | None = None) -> int:
+                    seed: int | None = None, identity: CellIdentity | None = None) -> int:
+        """A new cycle; ``identity``: the cell it runs on (what a resume is checked against)."""
+        who = identity or CellIdentity()
         with self._db:
             cur = self._db.execute(
-                "INSERT INTO cycles (variant, tree_file, part, cell, seed, started_at, started_wall)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (variant, tree_file, part, cell, seed, self.clock.now(), time.strftime("%Y-%m-%dT%H:%M:%S")))
+                "INSERT INTO cycles (variant, tree_file, part, cell, seed, started_at, started_wall, started_utc,"
+                " cell_name, cell_devices, cell_twin) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (variant, tree_file, part, cell, seed, self.clock.now(), time.strftime("%Y-%m-%dT%H:%M:%S"),
+                 utc_now(), who.name, who.devices, who.twin))
         self.cycle_id = _inserted_id(cur)
         return self.cycle_id
 
@@ -310,9 +413,12 @@ class Journal:
         row = self._db.execute("SELECT * FROM cycles ORDER BY id DESC LIMIT 1").fetchone()
         return Cycle(**dict(row)) if row is not None else None
 
-    def resume_cycle(self, variant: str) -> int | None:
+    def resume_cycle(self, variant: str, identity: CellIdentity | None = None, *, force: bool = False) -> int | None:
         """Take up the last cycle of ``variant`` that did not finish successfully (None: there is
-        none, or it succeeded); JournalError if the journal's last cycle belongs to another variant."""
+        none, or it succeeded); JournalError if the journal's last cycle belongs to another variant,
+        or, given the running cell's ``identity``, was recorded on another cell (its holes, targets
+        and the controller's result counter are that cell's), unless ``force``. A cycle recorded
+        without an identity (schema 1) is taken up: nothing says it was another cell."""
         row = self._db.execute("SELECT * FROM cycles ORDER BY id DESC LIMIT 1").fetchone()
         if row is None:
             return None
@@ -321,17 +427,26 @@ class Journal:
                                f"not {variant!r}; refusing to resume another variant's cycle")
         if row["status"] == "success":
             return None
+        recorded = Cycle(**dict(row)).identity
+        differs = recorded.differences(identity) if identity is not None and recorded.known else []
+        if differs and not force:
+            raise JournalError(f"{self.path}: cycle #{row['id']} was recorded on cell {recorded}, but this run is on "
+                               f"cell {identity} ({_listed(differs)} {'differs' if len(differs) == 1 else 'differ'}); "
+                               "refusing to resume another "
+                               "cell's cycle (its holes, targets and screwdriver results are that cell's): run on "
+                               "the cell that recorded it, start a new journal, or pass --force to resume it here")
         self.cycle_id = int(row["id"])
         with self._db:
-            self._db.execute("UPDATE cycles SET status='running', finished_at=NULL WHERE id=?", (self.cycle_id,))
+            self._db.execute("UPDATE cycles SET status='running', finished_at=NULL, finished_utc=NULL WHERE id=?",
+                             (self.cycle_id,))
         return self.cycle_id
 
     def finish_cycle(self, status: str, message: str = "") -> None:
         if self.cycle_id is None:
             return
         with self._db:
-            self._db.execute("UPDATE cycles SET status=?, message=?, finished_at=? WHERE id=?",
-                             (status, message, self.clock.now(), self.cycle_id))
+            self._db.execute("UPDATE cycles SET status=?, message=?, finished_at=?, finished_utc=? WHERE id=?",
+                             (status, message, self.clock.now(), utc_now(), self.cycle_id))
 
     def cycles(self) -> list[Cycle]:
         return [Cycle(**dict(r)) for r in self._db.execute("SELECT * FROM cycles ORDER BY id")]
@@ -392,9 +507,9 @@ class Journal:
         with self._db:
             cur = self._db.execute(
                 "INSERT INTO attempts (cycle_id, hole_id, attempt, state, program, target_pose, "
-                "result_seq_before, started_at) VALUES (?, ?, ?, 'started', ?, ?, ?, ?)",
+                "result_seq_before, started_at, started_utc) VALUES (?, ?, ?, 'started', ?, ?, ?, ?, ?)",
                 (self._cycle(), hole_id, self.attempt_count(hole_id) + 1, program, _pose_json(target_pose),
-                 result_seq_before, self.clock.now()))
+                 result_seq_before, self.clock.now(), utc_now()))
         return _inserted_id(cur)
 
     def finish_attempt(self, attempt_id: int, state: str, *, torque_nm: float | None = None,
@@ -408,9 +523,9 @@ class Journal:
         with self._db:
             self._db.execute(
                 "UPDATE attempts SET state=?, torque_nm=?, angle_deg=?, code=?, message=?, attained_pose=?, "
-                "misalignment_mm=?, result_seq=?, finished_at=? WHERE id=?",
+                "misalignment_mm=?, result_seq=?, finished_at=?, finished_utc=? WHERE id=?",
                 (state, torque_nm, angle_deg, code, message, _pose_json(attained_pose), misalignment_mm,
-                 result_seq, self.clock.now(), attempt_id))
+                 result_seq, self.clock.now(), utc_now(), attempt_id))
             if hole_status is not None:
                 hole = self._db.execute("SELECT hole_id FROM attempts WHERE id=?", (attempt_id,)).fetchone()[0]
                 self._db.execute("INSERT OR REPLACE INTO holes VALUES (?, ?, ?, ?, ?)",
@@ -465,20 +580,83 @@ class Journal:
         return {r[0]: int(r[1]) for r in self._db.execute("SELECT key, value FROM counters WHERE cycle_id=?",
                                                            (cid,))}
 
+    # -- operator actions -------------------------------------------------------------------
+    def record_operator_action(self, action: str, who: str, *, origin: str = "", hole_id: str = "",
+                               tick: int | None = None, outcome: str = "", retry_hole: bool = False,
+                               hole_status: str | None = None, hole_message: str = "") -> int:
+        """Journal an operator's action with who and when; the decision on a hole flagged ``operator``
+        goes in the same transaction, so it cannot be recorded without its effect: ``retry_hole``
+        removes the hole's verdict and its retry counts (the hole is to do again, with a fresh
+        budget), ``hole_status`` replaces the verdict."""
+        cid = self._cycle()
+        with self._db:
+            if retry_hole:
+                self._db.execute("DELETE FROM holes WHERE cycle_id=? AND hole_id=?", (cid, hole_id))
+                suffix = f"[hole {hole_id}]"  # the retry node's per-hole counter keys end so
+                self._db.execute("DELETE FROM counters WHERE cycle_id=? AND substr(key, -length(?)) = ?",
+                                 (cid, suffix, suffix))
+            if hole_status is not None:
+                self._db.execute("INSERT OR REPLACE INTO holes (cycle_id, hole_id, status, attempts, message)"
+                                 " VALUES (?, ?, ?, ?, ?)",
+                                 (cid, hole_id, hole_status, self.attempt_count(hole_id), hole_message))
+            cur = self._db.execute(
+                "INSERT INTO operator_actions (cycle_id, action, hole_id, who, origin, at_utc, at, tick, outcome)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (cid, action, hole_id, who, origin, utc_now(), self.clock.now(), tick, outcome))
+        return _inserted_id(cur)
+
+    def operator_actions(self, cycle_id: int | None = None) -> list[dict[str, Any]]:
+        """A cycle's operator actions (this one by default), oldest first."""
+        cid = self._cycle() if cycle_id is None else cycle_id
+        return [dict(r) for r in self._db.execute("SELECT * FROM operator_actions WHERE cycle_id=? ORDER BY id",
+                                                  (cid,))]
+
+    # -- the hole plan and the nodes' last statuses ---------------------------------------------
+    def save_hole_plan(self, rows: list[tuple[str, int | None, float | None, float | None, int | None]]) -> None:
+        """The cycle's holes in order, each (hole id, program, torque min, torque max, attempts)."""
+        cycle = self._cycle()
+        with self._db:
+            self._db.execute("DELETE FROM hole_plan WHERE cycle_id=?", (cycle,))
+            self._db.executemany("INSERT INTO hole_plan VALUES (?, ?, ?, ?, ?, ?, ?)",
+                                 [(cycle, i + 1, *row) for i, row in enumerate(rows)])
+
+    def hole_plan(self, cycle_id: int | None = None) -> list[dict[str, Any]]:
+        """The cycle's planned holes in order (empty for a journal written before plans were kept)."""
+        cid = self._cycle() if cycle_id is None else cycle_id
+        return [dict(r) for r in self._db.execute("SELECT hole_id, program, torque_min_nm, torque_max_nm, attempts "
+                                                   "FROM hole_plan WHERE cycle_id=? ORDER BY position", (cid,))]
+
+    def save_node_statuses(self, rows: list[tuple[str, str, str]]) -> None:
+        """Each node's (path, status, message) as the run left it, replacing an earlier run's of this cycle."""
+        cycle = self._cycle()
+        with self._db:
+            self._db.execute("DELETE FROM node_status WHERE cycle_id=?", (cycle,))
+            self._db.executemany("INSERT OR REPLACE INTO node_status VALUES (?, ?, ?, ?)",
+                                 [(cycle, *row) for row in rows])
+
+    def node_statuses(self, cycle_id: int | None = None) -> dict[str, tuple[str, str]]:
+        """node path -> (status, message) of a cycle (this one by default)."""
+        cid = self._cycle() if cycle_id is None else cycle_id
+        return {r[0]: (str(r[1]), str(r[2])) for r in self._db.execute(
+            "SELECT path, status, message FROM node_status WHERE cycle_id=?", (cid,))}
+
     # -- export -----------------------------------------------------------------------------
     def export(self, fmt: str) -> str:
-        """All cycles and attempts as JSON (nested) or CSV (one row per attempt)."""
+        """All cycles and attempts as JSON (nested) or CSV (one row per attempt, its cycle's
+        variant first and its cell's identity last, so older readers' columns stay where they were)."""
         cycles = self.cycles()
         if fmt == "json":
             return json.dumps([{**asdict(c), "holes": self.hole_statuses(c.id),
                                 "attempts": [asdict(a) for a in self.attempts(c.id)]} for c in cycles], indent=2)
         buf = io.StringIO()
-        fields = [f for f in Attempt.__dataclass_fields__ if f not in ("target_pose", "attained_pose")]
+        names = [f.name for f in fields(Attempt) if f.name not in ("target_pose", "attained_pose")]
         w = csv.writer(buf)
-        w.writerow(["variant", *fields])
-        variants = {c.id: c.variant for c in cycles}
+        w.writerow(["variant", *names, "cell_name", "cell_devices", "cell_twin"])
+        by_id = {c.id: c for c in cycles}
         for a in self.attempts():
-            w.writerow([variants.get(a.cycle_id, ""), *[getattr(a, f) for f in fields]])
+            c = by_id.get(a.cycle_id)
+            cell = (c.cell_name, c.cell_devices, c.cell_twin) if c is not None else ("", "", "")
+            w.writerow([c.variant if c is not None else "", *[getattr(a, f) for f in names], *cell])
         return buf.getvalue()
 
     def close(self) -> None:
@@ -528,6 +706,27 @@ class Journal:
 def _tables(db: sqlite3.Connection) -> set[str]:
     return {str(r[0]) for r in db.execute("SELECT name FROM sqlite_master WHERE type='table' "
                                           "AND name NOT LIKE 'sqlite_%'")}
+
+
+def _listed(words: list[str]) -> str:
+    """['a', 'b', 'c'] -> 'a, b and c'"""
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " and " + words[-1]
+
+
+def _missing_columns(db: sqlite3.Connection) -> list[tuple[str, str, str]]:
+    """(table, column, declaration) of :data:`ADDED_COLUMNS` that ``db``'s tables lack."""
+    out: list[tuple[str, str, str]] = []
+    for table, columns in ADDED_COLUMNS.items():
+        have = {str(r[1]) for r in db.execute(f'PRAGMA table_info("{table}")')}
+        if not have:  # no such table: SCHEMA makes it whole
+            continue
+        out.extend((table, name, decl) for name, decl in columns if name not in have)
+    return out
+
+
+def _add_missing_columns(db: sqlite3.Connection) -> None:
+    for table, name, decl in _missing_columns(db):
+        db.execute(f'ALTER TABLE "{table}" ADD COLUMN "{name}" {decl}')
 
 
 def _schema_tables() -> set[str]:

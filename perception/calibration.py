@@ -67,3 +67,124 @@ def calibrate_camera_tcp(p_cam: np.ndarray, p_tcp: np.ndarray, F_H_C0: np.ndarra
     res = fun(sol.x)[: 3 * len(pc)].reshape(-1, 3)
     return CameraTcpCalibration(F_H_C, F_H_TCP, invert(F_H_C) @ F_H_TCP,
                                 float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))), bool(sol.success))
+
+
+# --- the joint camera + tool-tip fit (points viewed, then touched at another orientation) ---------
+
+#: Above this condition number of the (scaled) Jacobian the touch poses do not separate the camera
+#: from the tool tip: add orientations (turns about the tool axis, tilts) rather than points.
+CONDITION_WARN = 100.0
+
+
+@dataclass(frozen=True)
+class TouchPlanPose:
+    """One point of the procedure: how the camera views it and how the tool touches it."""
+
+    view_turn_deg: float  # camera turned about its own axis from the cell's view orientation
+    view_tilt_deg: tuple[float, float]  # camera axis tilted about its x, y
+    view_offset_mm: tuple[float, float]  # the point's place in the image, from the optical axis
+    view_depth_mm: float  # closer (-) or farther (+) than the stand-off
+    touch_turn_deg: float  # tool turned about its own axis from the view orientation of the flange
+    touch_tilt_deg: tuple[float, float]  # tool axis tilted about its x, y
+
+
+def touch_plan(n: int = 25, turn_deg: float = 30.0, tilt_deg: float = 15.0,
+               view_tilt_deg: float = 15.0) -> list[TouchPlanPose]:
+    """A deterministic, orientation-diverse plan: touch turns spread over +-``turn_deg`` about the
+    tool axis and tilts over +-``tilt_deg`` (what makes the tip's offset from the flange visible;
+    touching at the viewing orientation confounds it with the camera's translation); views turned,
+    tilted by up to ``view_tilt_deg``, nearer and farther, with the points spread over the image
+    (what separates the camera's rotation from its translation)."""
+    if n < 4:
+        raise ValueError("the joint fit needs at least four points (nine unknowns, three equations each)")
+    out = []
+    for i in range(n):
+        a = 2.0 * np.pi * i / n
+        g = (i * 0.618034) % 1.0  # golden-ratio sequence: no two touches alike
+        out.append(TouchPlanPose(
+            view_turn_deg=float(turn_deg * np.sin(3 * a)),
+            view_tilt_deg=(float(view_tilt_deg * np.cos(2 * a)), float(view_tilt_deg * np.sin(2 * a))),
+            view_offset_mm=(float(20.0 * np.cos(a)), float(20.0 * np.sin(a))),
+            view_depth_mm=float(30.0 * np.cos(5 * a + 0.2)),
+            touch_turn_deg=float(turn_deg * (2.0 * g - 1.0)),
+            touch_tilt_deg=(float(tilt_deg * np.cos(a + 0.5)), float(tilt_deg * np.sin(2 * a + 0.3)))))
+    return out
+
+
+@dataclass(frozen=True)
+class JointCalibration:
+    """F_H_C and the tool tip's translation in the flange fitted together, with diagnostics."""
+
+    F_H_C: np.ndarray
+    t_F_TCP: np.ndarray  # metres, in the flange frame
+    residuals_m: np.ndarray  # (N, 3): camera-seen point minus touched tip, in the arm base frame
+    rms_m: float  # over the points the final fit kept
+    singular_values: np.ndarray  # of the Jacobian, rotations scaled by ``lever_m`` (all in metres)
+    condition: float
+    sigma_t_TCP_m: np.ndarray  # 1-sigma of t_F_TCP from the residuals' scatter
+    sigma_t_C_m: np.ndarray  # 1-sigma of F_H_C's translation
+    success: bool
+
+    @property
+    def well_conditioned(self) -> bool:
+        return bool(np.isfinite(self.condition) and self.condition <= CONDITION_WARN)
+
+
+def calibrate_camera_tcp_joint(p_cam: np.ndarray, T_B_F_view: np.ndarray, T_B_F_touch: np.ndarray,
+                               F_H_C0: np.ndarray, t_F_TCP0: np.ndarray,
+                               lever_m: float = 0.25, outlier_m: float | None = None) -> JointCalibration:
+    """argmin sum || B_H_F,view F_H_C p_c - B_H_F,touch t_TCP ||^2 over F_H_C and t_TCP.
+
+    Each point is seen by the camera at a view pose and touched by the tool tip at a touch pose
+    (the flange poses as the controller reports them). When every touch keeps the view
+    orientation the tip offset and the camera translation enter only as their difference (eq. 12's
+    gauge); touches at other orientations separate them. The Jacobian's singular values (rotation
+    columns times ``lever_m``, so every column is metres) say whether they did.
+
+    With ``outlier_m``, a robust fit (soft-L1 loss at a quarter of it) finds the points whose
+    residual exceeds it, and the final fit leaves them out: one mis-touched point then shows as
+    one large residual instead of being smeared over its neighbours. Residuals are of every point
+    against the final fit."""
+    pc = np.asarray(p_cam, float).reshape(-1, 3)
+    Tv = np.asarray(T_B_F_view, float).reshape(-1, 4, 4)
+    Tt = np.asarray(T_B_F_touch, float).reshape(-1, 4, 4)
+    if not (len(pc) == len(Tv) == len(Tt)) or len(pc) < 4:
+        raise ValueError("the joint fit needs at least four points, each with a view and a touch pose")
+    x0 = np.concatenate([_params(F_H_C0), np.asarray(t_F_TCP0, float)])
+
+    def fun(x):
+        F_H_C = _pose(x[:6])
+        seen = np.einsum("nij,nj->ni", Tv[:, :3, :3], pc @ F_H_C[:3, :3].T + F_H_C[:3, 3]) + Tv[:, :3, 3]
+        touched = np.einsum("nij,j->ni", Tt[:, :3, :3], x[6:9]) + Tt[:, :3, 3]
+        return (seen - touched).ravel()
+
+    keep = np.ones(len(pc), bool)
+    if outlier_m is not None:
+        rob = least_squares(fun, x0, method="trf", loss="soft_l1", f_scale=outlier_m / 4, xtol=1e-15, ftol=1e-15,
+                            gtol=1e-15)
+        keep = np.linalg.norm(fun(rob.x).reshape(-1, 3), axis=1) <= outlier_m
+        if keep.sum() >= 4:
+            x0 = rob.x
+        else:
+            keep[:] = True
+
+    def fun_kept(x):
+        return fun(x).reshape(-1, 3)[keep].ravel()
+
+    sol = least_squares(fun_kept, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    res = fun(sol.x).reshape(-1, 3)
+    jac = np.asarray(sol.jac, float)
+    J = jac.copy()
+    J[:, :3] /= lever_m
+    sv = np.linalg.svd(J, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 1e-12 * sv[0] else float("inf")
+    dof = max(3 * int(keep.sum()) - 9, 1)
+    s2 = float(np.sum(res[keep] ** 2)) / dof
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        sd = np.full(9, np.inf)
+    return JointCalibration(_pose(sol.x[:6]), sol.x[6:9].copy(), res,
+                            float(np.sqrt(np.mean(np.sum(res[keep] ** 2, axis=1)))),
+                            sv, cond, sd[6:9], sd[3:6], bool(sol.success))

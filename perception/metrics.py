@@ -112,3 +112,16 @@ def iso9283_position(attained: np.ndarray, reference: np.ndarray) -> PositionSta
 def max_allowable_misalignment(hole_diameter_mm: float, screw_diameter_mm: float, chamfer_mm: float = 0.0) -> float:
     """Eq. 25, Delta_max = (D_h - D_s) / 2 (see ``screwdrive.perception.part.max_misalignment_mm``)."""
     return _part.max_misalignment_mm(hole_diameter_mm, screw_diameter_mm, chamfer_mm)
+
+
+def clopper_pearson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) confidence interval of a success rate: 400/400 is not "100 %"
+    but "at least 99.1 % at 95 %" (the interval never claims more than the trials show)."""
+    from scipy.stats import beta
+
+    if n <= 0 or not 0 <= successes <= n:
+        raise ValueError("clopper_pearson needs 0 <= successes <= n and n > 0")
+    a = (1.0 - confidence) / 2.0
+    lo = 0.0 if successes == 0 else float(beta.ppf(a, successes, n - successes + 1))
+    hi = 1.0 if successes == n else float(beta.ppf(1.0 - a, successes + 1, n - successes))
+    return lo, hi

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
 from screwdrive.spec import schema
-from screwdrive.spec.schema import Mark, NonNegative, Positive, Problem, SpecError
+from screwdrive.spec.schema import Invalid, Mark, NonNegative, Positive, PositiveInt, Problem, Range, SpecError
 
 Fit = Literal["fine", "medium", "coarse"]
 
@@ -38,6 +38,42 @@ ISO_273_CLEARANCE_MM: dict[str, tuple[float, float, float]] = {
     "M20": (21.0, 22.0, 24.0),
 }
 FITS: tuple[str, ...] = ("fine", "medium", "coarse")
+#: Registration fits the part's plane pose (PnP, ``plane_pose.estimate_plane_pose``) to the matched
+#: holes, which takes three points that are not on one line: a pattern with fewer can be detected
+#: but never located, so such a part is refused when it is read.
+MIN_REGISTRATION_HOLES = 3
+#: Holes closer than this to one line (mm) leave the plane's rotation about that line undetermined.
+COLLINEAR_MM = 1.0
+#: Screw controller programs: an EDU 2AE-class controller numbers them 0-99, a K-DUCER 1-200.
+Program = Annotated[int, Range(ge=0, le=200)]
+
+
+def _window_problems(window: tuple[float, float] | None, what: str = "torque_window_nm") -> list[Invalid]:
+    """A torque window [low, high] whose low end is not below its high end would make every
+    tightening NOK, for good (never retried)."""
+    if window is None or window[0] < window[1]:
+        return []
+    return [(what, f"{what} [{window[0]:g}, {window[1]:g}]: the low end must be below the high end")]
+
+
+@dataclass(frozen=True)
+class HoleSettings:
+    """How one hole is screwed, where it differs from the screwing leaves' parameters: the
+    controller program, the accepted final-torque window [low, high] in N·m, and the tightenings
+    allowed before the hole is NOK. None: the leaf's (the tree's) value."""
+
+    program: Program | None = None
+    torque_window_nm: tuple[Positive, Positive] | None = None
+    attempts: PositiveInt | None = None
+
+    def spec_check(self) -> list[Invalid]:
+        return _window_problems(self.torque_window_nm)
+
+    def over(self, base: HoleSettings) -> HoleSettings:
+        """These settings where given, ``base``'s elsewhere (a tree's override over the part file's)."""
+        return HoleSettings(self.program if self.program is not None else base.program,
+                            self.torque_window_nm if self.torque_window_nm is not None else base.torque_window_nm,
+                            self.attempts if self.attempts is not None else base.attempts)
 
 
 def nominal_diameter_mm(screw: str) -> float:
@@ -73,6 +109,17 @@ class Hole:
     diameter_mm: Positive | None = None  # None: the ISO 273 clearance for (screw, fit)
     chamfer_mm: NonNegative = 0.0  # outer diameter of the entry chamfer; 0 for none
     depth_mm: Positive = 10.0
+    # how this hole is screwed, where it differs from the tree's screwing parameters
+    program: Program | None = None
+    torque_window_nm: tuple[Positive, Positive] | None = None
+    attempts: PositiveInt | None = None
+
+    def spec_check(self) -> list[Invalid]:
+        return _window_problems(self.torque_window_nm)
+
+    @property
+    def settings(self) -> HoleSettings:
+        return HoleSettings(self.program, self.torque_window_nm, self.attempts)
 
     def __post_init__(self) -> None:
         nominal_diameter_mm(self.screw)
@@ -196,6 +243,27 @@ def inside_outline(x: float, y: float, outline: list[tuple[float, float]]) -> bo
     return inside
 
 
+def too_few_to_register(holes: list[Hole]) -> str | None:
+    """Why a hole pattern cannot be registered (None when it can): registration needs the part's
+    plane pose, from at least three holes not all on one line."""
+    n = len(holes)
+    if n < MIN_REGISTRATION_HOLES:
+        return (f"{n} hole{'s' if n != 1 else ''} cannot be registered: the arm camera locates the part from its "
+                f"hole pattern, which takes at least {MIN_REGISTRATION_HOLES} holes not on one line (the plane "
+                "pose); list every hole of the part and screw a subset with for_each_hole's `holes:`")
+    xy = np.array([[h.x_mm, h.y_mm] for h in holes], dtype=float)
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+    if d[i, j] <= 0:
+        return "every hole is at the same place"
+    u = (xy[j] - xy[i]) / d[i, j]
+    off_line = np.abs((xy[:, 0] - xy[i, 0]) * u[1] - (xy[:, 1] - xy[i, 1]) * u[0])
+    if off_line.max() < COLLINEAR_MM:
+        return (f"the {n} holes lie on one line: the arm camera cannot tell the part's tilt about it "
+                f"(registration needs {MIN_REGISTRATION_HOLES} holes not on one line); list every hole of the part")
+    return None
+
+
 def load_part(path: str | Path) -> Part:
     """Read a part file; every problem is reported as ``path:line:col`` in one SpecError."""
     data = schema.load(path)
@@ -206,6 +274,8 @@ def load_part(path: str | Path) -> Part:
     problems: list[Problem] = []
     if not pf.holes:
         problems.append(Problem(data.value_mark("holes"), "part: a part needs at least one hole"))
+    elif (few := too_few_to_register(pf.holes)) is not None:
+        problems.append(Problem(data.value_mark("holes"), f"part: {few}"))
     seen: set[str] = set()
     for i, h in enumerate(pf.holes):
         if h.id in seen:

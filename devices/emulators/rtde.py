@@ -677,16 +677,13 @@ def twin_protective_stop(arm: Any) -> Callable[[], None] | None:
     """triggerProtectiveStop on the twin's SimArm: a latched protective stop whose cause is already
     gone (it unlocks once the controller's 5 s have passed). None for an arm that is not the twin's."""
     world = getattr(arm, "world", None)
-    if world is None or not hasattr(world, "faults"):
+    if world is None or not hasattr(world, "add_collision"):
         return None
-    from screwdrive.devices.sim.scenario import Fault, Trigger
-    from screwdrive.devices.sim.world import FaultState
 
     def trigger() -> None:
-        t = world.clock.now()
-        world.faults.append(FaultState(Fault(kind="arm_protective_stop", at=Trigger(time=t), clear_after_s=0.0),
-                                       start=t))
-        world.log("fault", "arm", "protective stop (triggerProtectiveStop)")
+        # counted, persisted and withdrawn like any protective stop of the twin's arm
+        world.add_collision(world.clock.now(), "arm", "protective stop (triggerProtectiveStop)", cause_s=0.0,
+                            kind="protective_stop")
 
     return trigger
 

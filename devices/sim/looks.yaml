@@ -73,3 +73,20 @@ looks:
     description: "lenses with distortion the cell may not have calibrated (C922 and 12 mm C-mount)"
     station_dist: {value: [0.08, -0.20, 0.0, 0.0, 0.10], source: "assumption: the order of published OpenCV calibrations of 1080p Logitech webcams at fx ~1390 px (not a C922 datasheet value: Logitech publishes none)"}
     arm_dist: {value: [-0.024, 0.0, 0.0, 0.0, 0.0], source: "assumption: -0.5% at the corner of a 2/3-inch sensor, the order 12 mm C-mount machine-vision lens datasheets quote (the paper does not name the lens)"}
+  # Two looks added after the model was trained and the gates were tuned, and never used for either:
+  # a colour the twin had not drawn and a backdrop brighter than the part.
+  blue_anodised:
+    base: paper
+    description: "a blue-anodised part: colour contrast against the wall, little grey contrast"
+    part_bgr: {value: [150, 92, 46], source: "assumption: blue anodise (type II, dyed) under white LED panels; its grey level (~84 DN) is close to the wall's"}
+    part_texture_dn: {value: 4, source: "assumption"}
+    arm_metal_dn: {value: 112, source: "assumption: a dyed anodise absorbs much of the ring light's white; the mono arm camera sees a mid grey"}
+    arm_chamfer_dn: {value: 62, source: "assumption: chamfer anodised with the face"}
+    arm_bore_dn: {value: 18, source: "assumption"}
+    arm_recess_floor_dn: {value: 99, source: "assumption: as paper's recess floor, scaled with the face"}
+    arm_texture_dn: {value: 4, source: "assumption"}
+  bright_backdrop:
+    base: paper
+    description: "a white-painted board behind the gripper: the wall is brighter than the part"
+    background: {value: plain, source: "assumption: a uniform board, as plain_background"}
+    background_dn: {value: 200, source: "assumption: white paint under the LED panels reads brighter than the bead-blasted part (178)"}

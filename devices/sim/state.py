@@ -137,7 +137,8 @@ def snapshot(cell: Any) -> dict:
             "phase_starts": w.phase_starts,
             "faults": [{"start": fs.start, "unlocked": fs.unlocked, "used": fs.used} for fs in w.faults],
             # the twin's own protective stops (a tool pushed into the part): one may still hold the arm
-            "collisions": [{"start": fs.start, "unlocked": fs.unlocked} for fs in w.collisions],
+            "collisions": [{"start": fs.start, "unlocked": fs.unlocked, "clear_after_s": fs.fault.clear_after_s}
+                           for fs in w.collisions],
             "rng": {k: r.bit_generator.state for k, r in w.rng.items()},
             "stats": asdict(w.stats),
             "attempts": [asdict(a) for a in w.attempts],
@@ -318,6 +319,6 @@ def _collision_from(d: dict) -> Any:
     from screwdrive.devices.sim.world import COLLISION_CAUSE_S, FaultState
 
     fs = FaultState(Fault(kind="arm_protective_stop", at=Trigger(time=float(d["start"])),
-                          clear_after_s=COLLISION_CAUSE_S), start=float(d["start"]))
+                          clear_after_s=float(d.get("clear_after_s", COLLISION_CAUSE_S))), start=float(d["start"]))
     fs.unlocked = bool(d["unlocked"])
     return fs

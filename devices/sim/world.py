@@ -332,14 +332,15 @@ class SimWorld:
         among the protective stops."""
         return [fs for fs in [*self.faults, *self.collisions] if fs.fault.kind == kind and fs.start is not None]
 
-    def add_collision(self, t: float, device: str, message: str) -> FaultState:
+    def add_collision(self, t: float, device: str, message: str, cause_s: float = COLLISION_CAUSE_S,
+                      kind: str = "collision") -> FaultState:
         """A protective stop the twin's physics causes at ``t`` (a tool pushed into the part): the same
         kind as a scenario's, so the arm, its safety reading, the probe and the tree's recovery treat
-        it alike. Its cause (the contact force) is gone ``COLLISION_CAUSE_S`` later."""
-        fs = FaultState(Fault(kind="arm_protective_stop", at=Trigger(time=t), clear_after_s=COLLISION_CAUSE_S),
-                        start=t)
+        it alike. Its cause (the contact force) is gone ``cause_s`` later. ``kind`` names the event
+        (a controller's own triggerProtectiveStop is one whose cause is gone at once)."""
+        fs = FaultState(Fault(kind="arm_protective_stop", at=Trigger(time=t), clear_after_s=cause_s), start=t)
         self.collisions.append(fs)
-        self.log("collision", device, message, t=t)
+        self.log(kind, device, message, t=t)
         self._log_fault_start(fs)
         return fs
 

@@ -17,13 +17,14 @@ from collections.abc import Sequence
 from screwdrive.executive.cli.cell import doctor, emulate, journal, station
 from screwdrive.executive.cli.exit import EPILOG, Exit
 from screwdrive.executive.cli.studies import bench, calibrate, campaign, capability
-from screwdrive.executive.cli.trees import nodes, run, show, test, trace, validate
+from screwdrive.executive.cli.trees import groot, nodes, panel, run, schema, show, test, trace, validate
+from screwdrive.executive.cli.trees import new as new_tree
 from screwdrive.executive.cli.vision import label, perceive
 from screwdrive.spec.errors import UserError
 
 #: The subcommands, in the order ``screwdrive --help`` lists them.
-COMMANDS = (validate, show, nodes, run, test, trace, journal, doctor, emulate, station, perceive, label, campaign,
-            capability, calibrate, bench)
+COMMANDS = (validate, show, nodes, new_tree, groot, schema, run, panel, test, trace, journal, doctor, emulate, station,
+            perceive, label, campaign, capability, calibrate, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

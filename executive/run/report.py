@@ -14,14 +14,21 @@ def _blackboard(key: str, default=None):
 
 
 def hole_rows(session: Session) -> list[dict]:
-    """One row per hole of the part, from the journal (durable) with the twin's truth where known."""
+    """One row per hole the cycle screws (the journal's hole plan, in its order; else every hole of
+    the part), from the journal (durable) with the twin's truth where known, and each hole's program,
+    torque window and attempts."""
     jr = session.journal
+    plan = {p["hole_id"]: p for p in jr.hole_plan(jr.cycle_id)} if jr.cycle_id is not None else {}
     rows = []
-    for hole_id in session.part.hole_ids:
+    for hole_id in plan or session.part.hole_ids:
         attempts = jr.attempts(jr.cycle_id, hole_id)
         last = attempts[-1] if attempts else None
+        own = plan.get(hole_id, {})
         rows.append({
             "id": hole_id,
+            "program": own.get("program", last.program if last else None),
+            "torque_window_nm": [own.get("torque_min_nm"), own.get("torque_max_nm")] if own else None,
+            "allowed_attempts": own.get("attempts"),
             "result": jr.hole_status(hole_id) or "pending",
             "attempts": len(attempts),
             "torque_nm": last.torque_nm if last else None,
@@ -68,12 +75,15 @@ def summary(session: Session, result: RunResult) -> dict:
 
 
 def hole_table(rows: list[dict]) -> str:
-    head = ("hole", "result", "tries", "torque N·m", "angle °", "code", "misalign mm")
-    lines = ["{:>5} {:<9} {:>5} {:>10} {:>8} {:<14} {:>11}".format(*head)]
+    head = ("hole", "result", "tries", "torque N·m", "angle °", "code", "misalign mm", "prog", "window N·m")
+    lines = ["{:>5} {:<9} {:>5} {:>10} {:>8} {:<14} {:>11} {:>4} {:<11}".format(*head).rstrip()]
     for r in rows:
         torque = f"{r['torque_nm']:.2f}" if r["torque_nm"] is not None else "-"
         angle = f"{r['angle_deg']:.0f}" if r["angle_deg"] is not None else "-"
         mis = f"{r['misalignment_mm']:.3f}" if r["misalignment_mm"] is not None else "-"
-        row = (r["id"], r["result"], r["attempts"], torque, angle, r["code"], mis)
-        lines.append("{:>5} {:<9} {:>5} {:>10} {:>8} {:<14} {:>11}".format(*row))
+        program = "-" if r.get("program") is None else str(r["program"])
+        window = r.get("torque_window_nm") or [None, None]
+        span = "-" if window == [None, None] else "-".join("…" if w is None else f"{w:g}" for w in window)
+        row = (r["id"], r["result"], r["attempts"], torque, angle, r["code"], mis, program, span)
+        lines.append("{:>5} {:<9} {:>5} {:>10} {:>8} {:<14} {:>11} {:>4} {:<11}".format(*row).rstrip())
     return "\n".join(lines)

@@ -42,11 +42,15 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.signal_name = ""
+        self.reason = ""
 
     def __bool__(self) -> bool:
         return bool(self.signal_name)
 
-    def request(self, signal_name: str) -> None:
+    def request(self, signal_name: str, reason: str = "") -> None:
+        """``reason``: who halted, in words, when it was not a signal (the operator panel's abort
+        takes the same path as SIGINT and names ``signal_name`` SIGINT)."""
+        self.reason = reason
         self.signal_name = signal_name
 
 
@@ -101,6 +105,10 @@ class Runner:
     max_time_s: float | None = None
     post_tick: list[TickHandler] = field(default_factory=list)
     stop: StopRequest = field(default_factory=StopRequest)
+    #: called between ticks, before each one: may hold the run there (the operator panel's pause and
+    #: its pacing of virtual time) and returns True when it held, so the tick rate starts afresh
+    #: instead of catching up with a burst of ticks
+    hold: Callable[[], bool] | None = None
     observer: StatusObserver = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -122,9 +130,12 @@ class Runner:
         ticks = 0
         outcome: Outcome | None = None
         message = ""
+        schedule = start  # when tick 0 was due: moved on by a hold, so a pause is not caught up
         while outcome is None:
+            if not self.stop and self.hold is not None and self.hold():
+                schedule = self.clock.now() - ticks * period
             if self.stop:
-                outcome, message = "interrupted", f"halted by {self.stop.signal_name}"
+                outcome, message = "interrupted", f"halted by {self.stop.reason or self.stop.signal_name}"
                 break
             self.tree.tick(post_tick_handler=self._post_tick)
             ticks += 1
@@ -137,7 +148,7 @@ class Runner:
             elif self.max_time_s is not None and self.clock.now() - start + period > self.max_time_s + 1e-9:
                 outcome, message = "time_limit", f"time limit of {self.max_time_s:g} s reached"
             else:
-                self.clock.sleep_until(start + ticks * period)
+                self.clock.sleep_until(schedule + ticks * period)
         if outcome in ("interrupted", "time_limit"):
             self.halt()
         return RunResult(outcome, ticks, self.clock.now() - start, time.perf_counter() - wall0, message,

@@ -19,10 +19,13 @@ from screwdrive.devices.cell import Cell, load_cell, read_cell_file
 from screwdrive.devices.clock import Clock, VirtualClock, WallClock
 from screwdrive.devices.probe import TruthProbe
 from screwdrive.executive.journal import Journal, JournalError
+from screwdrive.executive.run.cell_identity import cell_identity
 from screwdrive.executive.run.connect import wait_connected
 from screwdrive.executive.run.runner import Runner, RunResult
 from screwdrive.executive.tree.loader import Variant, build_tree, load_variant
+from screwdrive.executive.tree.plan import planned_holes
 from screwdrive.perception.part import Part, load_part
+from screwdrive.spec import schema
 from screwdrive.spec.schema import Mark, Problem, SpecError
 from screwdrive.trees import trees_root
 
@@ -112,6 +115,7 @@ class Session:
     def close(self, status: str, message: str = "") -> None:
         """Record the cycle's end in the journal and release threads and files."""
         if not self.nothing_to_resume:
+            self.journal.save_node_statuses(node_statuses(self.tree.root))
             self.journal.finish_cycle(status, message)
         if self.sim_state is not None:  # the twin's last physical state on disk, then its lock released
             self.sim_state.save()
@@ -120,6 +124,45 @@ class Session:
         self.cell.close()
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+def node_statuses(root: py_trees.behaviour.Behaviour) -> list[tuple[str, str, str]]:
+    """(path, status, feedback message) of every node: its name and its parents', '/'-joined."""
+    out: list[tuple[str, str, str]] = []
+
+    def walk(node: py_trees.behaviour.Behaviour, prefix: str) -> None:
+        path = f"{prefix}/{node.name}" if prefix else node.name
+        out.append((path, node.status.name, node.feedback_message or ""))
+        for child in node.children:
+            walk(child, path)
+
+    walk(root, "")
+    return out
+
+
+def scenario_part(scenario: Scenario) -> Part | None:
+    """The part a scenario puts on the twin's station (None: the tree's or the cell's). Its path is
+    relative to the scenario file, else a shipped part (``assembly_object_2.yaml`` or
+    ``parts/assembly_object_2.yaml``); a file that is not there is reported at the scenario's `part:`."""
+    if not scenario.part:
+        return None
+    rel = Path(scenario.part)
+    base = Path(scenario.source).parent if scenario.source else Path.cwd()
+    candidates = [rel] if rel.is_absolute() else [base / rel, trees_root() / "parts" / rel, trees_root() / rel]
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise SpecError([Problem(_scenario_part_mark(scenario),
+                                 f"scenario part file not found: {scenario.part} (looked for {candidates[0]})")])
+    return load_part(found)
+
+
+def _scenario_part_mark(scenario: Scenario) -> Mark:
+    source = scenario.source or "<scenario>"
+    with contextlib.suppress(SpecError, OSError):
+        data = schema.load(scenario.source)
+        if isinstance(data, schema.LDict) and "part" in data:
+            return data.value_mark("part")
+    return Mark(source, 1, 1)
 
 
 def cell_path_for(variant: Variant, cell_arg: str | None) -> Path:
@@ -155,11 +198,12 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
                  overrides: dict[str, Any] | None = None, rate_hz: float | None = None,
                  scenario: str | Path | Scenario | None = None, journal: str | Path | None = None,
                  resume: bool = False, out_dir: str | Path | None = None,
-                 sim_state: str | Path | None = None) -> Session:
+                 sim_state: str | Path | None = None, force: bool = False) -> Session:
     """Check the variant, load part, cell (and the twin's world), open the journal, build the
     tree. Raises SpecError for bad files, JournalError for an unusable journal.
     ``sim_state``: a file keeping the twin's physical state across process crashes (loaded when it
-    exists, saved on every change; devices/sim/state.py); SimStateError when unusable."""
+    exists, saved on every change; devices/sim/state.py); SimStateError when unusable.
+    ``force``: resume the journal's cycle even when another cell recorded it (refused otherwise)."""
     py_trees.blackboard.Blackboard.clear()  # py_trees' blackboard is process-wide: start each run clean
     variant = load_variant(resolve_tree_path(tree), overrides)
     part = load_part(variant.part) if variant.part else None
@@ -170,10 +214,14 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
         from screwdrive.devices.sim.scenario import load_scenario
 
         scenario = load_scenario(resolve_tree_path(scenario, "scenarios"))
-    the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=part)
+    # The scenario's part is what the twin's station physically holds; the tree still expects its
+    # own, so a mismatch is for perception's label and hole gates to catch, as on a real cell.
+    station_part = scenario_part(scenario) if _is_scenario(scenario) else None
+    the_cell = load_cell(cell_path, clock, seed=seed, scenario=scenario, part=station_part or part)
     part = part or the_cell.part
     out = Path(out_dir) if out_dir else None
     journal_path = Path(journal) if journal else ((out or default_out_dir(variant.variant, seed)) / "journal.sqlite")
+    identity = cell_identity(cell_path, cell_file, seed, scenario if _is_scenario(scenario) else None)
     # The journal first: its single-writer lock refuses a second run on the same cycle before that
     # run has read (or written) anything, the twin's state included. Both stay locked until close.
     jr = Journal(journal_path, clock)
@@ -185,7 +233,7 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
             store = SimStateStore.attach(sim_state, the_cell)
         resumed = nothing_to_resume = False
         if resume:
-            resumed = jr.resume_cycle(variant.variant) is not None
+            resumed = jr.resume_cycle(variant.variant, identity, force=force) is not None
             last = jr.last_cycle()
             # The last cycle already finished (a crash after its end was committed): a resume has
             # nothing to do, so a script may loop `--resume` until exit 0. A new cycle needs no --resume.
@@ -193,11 +241,15 @@ def open_session(tree: str | Path, cell: str | None = None, seed: int = 0,
                 nothing_to_resume = True
                 jr.cycle_id = last.id
         if not resumed and not nothing_to_resume:
-            jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed)
-    except BaseException:  # a refused run must not keep the files locked
+            jr.begin_cycle(variant.variant, str(variant.path), part.name, str(cell_path), seed, identity)
+        if not nothing_to_resume:
+            jr.save_hole_plan([h.row() for h in planned_holes(variant)])
+    except BaseException:  # a refused run must not keep the files locked, nor the devices connecting
         jr.close()
         if store is not None:
             store.close()
+        with contextlib.suppress(Exception):
+            the_cell.close()
         raise
     executor = None if clock.is_virtual else concurrent.futures.ThreadPoolExecutor(1, "perception")
     ctx = Context(clock=clock, cell=the_cell, part=part, record=jr, variant=variant.variant,

@@ -9,13 +9,14 @@ Everything is measured in one run on seeded twin data (``screwdrive.devices.sim.
   rotation (true + up to +-5 deg) is given as the prior; plus end-to-end success on the images;
 - station tilt error on clean station renders (1920x1080), classical segmenter as the detector;
 - ms per arm image and per station image on one core (``cv2.setNumThreads(1)``), and ONNX
-  inference of a model with the YOLO-seg signature (a stand-in built with onnx.helper when no
-  model is shipped; it has the signature and a realistic-size input, not the weights).
+  inference of the shipped station model (``trees/models/station_seg.onnx``, or ``--model``) on
+  one thread, named in the output by its path and sha256, so a figure says which weights it timed.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -37,7 +38,8 @@ def add_parser(bench_subparsers) -> argparse.ArgumentParser:
     p.add_argument("--images", type=int, default=8, help="arm and station images rendered (default 8)")
     p.add_argument("--seed", type=seed_arg, default=1, help="seed of everything random (default 1)")
     p.add_argument("--part", default=None, help="part file (default: trees/parts/assembly_object_1.yaml)")
-    p.add_argument("--model", default=None, help="YOLO-seg ONNX model to time (default: a stand-in)")
+    p.add_argument("--model", default=None,
+                   help="YOLO-seg ONNX model to time (default: the shipped trees/models/station_seg.onnx)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--looks", default=None, metavar="LOOKS",
                    help="robustness across the twin's looks instead: 'all' or a comma list; station "
@@ -80,52 +82,6 @@ def _nominal_pose(rot_deg: float, z_m: float = 0.25):
 
     return make_pose(np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler("z", rot_deg, degrees=True).as_matrix(),
                      (0.0, 0.0, z_m))
-
-
-def standin_yolo_model(path: Path, nc: int = 2, size: int = 640) -> Path:
-    """A YOLO-seg-signature ONNX model (three strided conv heads, a proto head), random weights."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
-    rng = np.random.default_rng(0)
-    no = 4 + nc + 32
-    nodes, inits = [], []
-
-    def conv(name, x, cin, cout, k, s):
-        w = numpy_helper.from_array((rng.normal(0, 0.1, (cout, cin, k, k))).astype(np.float32), name + "_w")
-        b = numpy_helper.from_array(np.zeros(cout, np.float32), name + "_b")
-        inits.extend([w, b])
-        nodes.append(helper.make_node("Conv", [x, name + "_w", name + "_b"], [name], kernel_shape=[k, k],
-                                      strides=[s, s], pads=[k // 2] * 4))
-        nodes.append(helper.make_node("Relu", [name], [name + "_r"]))
-        return name + "_r"
-
-    x = conv("stem", "images", 3, 16, 3, 2)
-    x = conv("c2", x, 16, 32, 3, 2)  # /4
-    proto = conv("proto", x, 32, 32, 3, 1)
-    nodes.append(helper.make_node("Identity", [proto], ["output1"]))
-    x8 = conv("c3", x, 32, 64, 3, 2)
-    x16 = conv("c4", x8, 64, 64, 3, 2)
-    x32 = conv("c5", x16, 64, 64, 3, 2)
-    heads = []
-    for i, t in enumerate((x8, x16, x32)):
-        h = conv(f"head{i}", t, 64, no, 1, 1)
-        shp = numpy_helper.from_array(np.array([1, no, -1], np.int64), f"shape{i}")
-        inits.append(shp)
-        nodes.append(helper.make_node("Reshape", [h, f"shape{i}"], [f"flat{i}"]))
-        heads.append(f"flat{i}")
-    nodes.append(helper.make_node("Concat", heads, ["output0"], axis=2))
-    n = sum((size // s) ** 2 for s in (8, 16, 32))
-    g = helper.make_graph(nodes, "standin", [helper.make_tensor_value_info("images", TensorProto.FLOAT,
-                                                                           [1, 3, size, size])],
-                          [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, no, n]),
-                           helper.make_tensor_value_info("output1", TensorProto.FLOAT,
-                                                         [1, 32, size // 4, size // 4])], inits)
-    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
-    m.ir_version = 8
-    helper.set_model_props(m, {"names": str({i: f"class{i}" for i in range(nc)})})
-    onnx.save(m, str(path))
-    return path
 
 
 # ------------------------------------------------------------------------------------ measures
@@ -229,24 +185,53 @@ def _station_images(part, n, rng, methods):
     return res
 
 
-def _onnx_ms(model: str | None, rng) -> tuple[float, str]:
-    import tempfile
+def shipped_model() -> Path:
+    """The station model the cell runs (trees/models/)."""
+    from screwdrive.trees import trees_root
 
+    return trees_root() / "models" / "station_seg.onnx"
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def station_render(part, rng) -> np.ndarray:
+    """One station image of the twin (the model's input in a cycle), as ``_station_images`` renders them."""
+    from scipy.spatial.transform import Rotation
+
+    from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
+    from screwdrive.perception.geometry import make_pose
+
+    base = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    T = make_pose(base @ Rotation.from_euler("y", rng.uniform(-3, 3), degrees=True).as_matrix(), (0.0, 0.02, 0.45))
+    return render_station_view(part, T, _station_camera(), rng, StationRenderOptions()).image
+
+
+def time_model(model: str | Path | None, image: np.ndarray, runs: int = 5) -> dict:
+    """Median ms of one inference (and of a whole detection: letterbox, inference, decoding) of the
+    model at ``model`` (the shipped one by default) on one thread, on ``image``; with the file's
+    path, sha256 and input size, so the figure names the weights it timed."""
     from screwdrive.perception.detector import YoloSegDetector
 
-    note = "model " + str(model)
-    with tempfile.TemporaryDirectory() as tmp:
-        if model is None:
-            model = str(standin_yolo_model(Path(tmp) / "standin.onnx"))
-            note = "stand-in with the YOLO-seg signature (random weights, 640x640, not a trained model)"
-        det = YoloSegDetector(model, threads=1)
-        img = rng.integers(0, 255, (1080, 1920, 3), dtype=np.uint8)
+    path = Path(model) if model is not None else shipped_model()
+    det = YoloSegDetector(path, threads=1)
+    img = image
+    det.detect(img)  # the first run allocates
+    inference, whole = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
         det.detect(img)
-        ms = []
-        for _ in range(5):
-            det.detect(img)
-            ms.append(det.last_inference_ms)
-    return float(np.median(ms)), note
+        whole.append((time.perf_counter() - t0) * 1000.0)
+        inference.append(det.last_inference_ms)
+    h, w = det.input_size
+    return {"inference_ms": float(np.median(inference)), "detect_ms": float(np.median(whole)),
+            "path": str(path), "sha256": sha256_of(path), "input": f"{w}x{h}",
+            "shipped": model is None, "classes": det.nc}
 
 
 def _rms(x):
@@ -278,9 +263,13 @@ def run_bench(args) -> int:
                                           methods) for k, (name, rot, mi, ex) in enumerate(cases)}
         station = _station_images(part, args.images, rng, methods)
         try:
-            onnx_ms, onnx_note = _onnx_ms(args.model, rng)
+            timed = time_model(args.model, station_render(part, rng))
+            onnx_ms = timed["inference_ms"]
+            onnx_note = (f"{'shipped station model' if timed['shipped'] else 'model'} {timed['path']} "
+                         f"(sha256 {timed['sha256']}, {timed['input']} input; "
+                         f"{timed['detect_ms']:.1f} ms with letterbox + decoding)")
         except Exception as e:  # onnx missing or model unusable: report, don't fail the bench
-            onnx_ms, onnx_note = float("nan"), f"not measured: {e}"
+            timed, onnx_ms, onnx_note = {}, float("nan"), f"not measured: {e}"
     except Exception as e:
         print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
@@ -312,7 +301,7 @@ def run_bench(args) -> int:
     row("station image, classical segmenter + edges (1 core)", float(np.median(station["paper"]["ms"])),
         float(np.median(station["default"]["ms"])), "ms median", "<= 30")
     out = {"seed": args.seed, "trials": args.trials, "images": args.images, "part": part.name, "rows": rows,
-           "onnx_inference_ms": onnx_ms, "onnx_model": onnx_note,
+           "onnx_inference_ms": onnx_ms, "onnx_model": onnx_note, "onnx": timed,
            "registration_trials": "twin geometry: CAD holes projected through random poses (tilt +-2 deg), "
                                   "0.05 px centre noise, extra blobs on the face; prior = true rotation +-5 deg",
            "elapsed_s": time.perf_counter() - t_start}

@@ -9,6 +9,11 @@ Sample files (CSV with a header):
   ``calibration.T_F_C`` and ``calibration.T_F_TCP``. Eq. 12 only constrains the product
   F_H_TCP^-1 F_H_C (the points never see the flange), so a weak prior keeps both near the cell's
   CAD values and the product takes the correction; C_H_TCP (eq. 11) is what is determined.
+- tcp, joint (what ``simulate_tcp`` writes, ``screwdrive calibrate plan`` lists the poses):
+  ``JOINT_HEADER``: the point in the camera frame, the flange pose where the camera saw it and the
+  flange pose where the tip touched it, at another orientation. Fitting F_H_C and the tip's
+  translation together removes eq. 12's gauge; per-point residuals over ``MAX_RESIDUAL_MM`` and
+  an ill-conditioned Jacobian are reported with what to re-do, and the cell is then not written.
 
 ``simulate_*`` make such files on the twin by running the procedure (devices/sim/calibration_procedure).
 Writing a cell that runs on the twin also pins the twin's truth (``geometry.twin_truth``), so the
@@ -22,7 +27,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import yaml
 from scipy.spatial.transform import Rotation
 
 from screwdrive.spec.errors import UserError
@@ -33,6 +37,13 @@ if TYPE_CHECKING:
 
 ANGLE_HEADER = ["camera", "alpha_ws_deg", "alpha_cam_deg"]
 TCP_HEADER = ["pc_x_mm", "pc_y_mm", "pc_z_mm", "ptcp_x_mm", "ptcp_y_mm", "ptcp_z_mm"]
+# The joint procedure: the point in the camera frame, then the flange pose at the view and at the
+# touch as the UR reports it with its TCP set to zero (x, y, z in mm, rotation vector in rad).
+_POSE = ["x_mm", "y_mm", "z_mm", "rx_rad", "ry_rad", "rz_rad"]
+JOINT_HEADER = ["pc_x_mm", "pc_y_mm", "pc_z_mm"] + [f"view_{c}" for c in _POSE] + [f"touch_{c}" for c in _POSE]
+#: A point whose residual exceeds this is re-done (about four times the rms scatter on the twin: the
+#: camera's depth error 0.04 mm, a touch centred to 0.02 mm, the arm's repeatability).
+MAX_RESIDUAL_MM = 0.2
 
 
 class CalibrationInputError(UserError, ValueError):
@@ -53,19 +64,23 @@ def _twin(cell: str | None, seed: int = 0) -> tuple[Path, CellFile, Cell, SimWor
     return path, read_cell_file(path), c, world
 
 
-def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, method: str = "default") -> int:
-    """Eq. 10 on the twin: N tilted placements, each camera's Alg. 1 tilt vs the inclinometer."""
+def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, method: str = "default",
+                   max_yaw_deg: float = 2.0) -> int:
+    """Eq. 10 on the twin: N tilted placements, each camera's Alg. 1 tilt vs the inclinometer; the
+    jig turns the part by up to ``max_yaw_deg`` too (the placement's yaw range), recorded in
+    ``yaw_deg`` so the yaw coupling is fitted with the offset."""
     from screwdrive.devices.sim.calibration_procedure import angle_observations
     from screwdrive.perception.evidence.gates import StationLimits, height_window
     from screwdrive.perception.evidence.view import view_for_camera
     from screwdrive.perception.station import StationSettings, estimate_station_pose
 
     _, cf, c, world = _twin(cell)
-    obs = angle_observations(world, {k: s.measures for k, s in cf.calibration.stations.items()}, n, seed=seed)
+    obs = angle_observations(world, {k: s.measures for k, s in cf.calibration.stations.items()}, n, seed=seed,
+                             max_yaw_deg=max_yaw_deg)
     rows = 0
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(ANGLE_HEADER)
+        w.writerow([*ANGLE_HEADER, "yaw_deg"])
         for o in obs:
             s = cf.calibration.stations[o.camera]
             # held to where this camera can see the part, like the cycle's estimates: an
@@ -77,22 +92,31 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
                                         label=c.part.label, intrinsics=s.intrinsics.intrinsics, view=view,
                                         limits=limits, expected_label=c.part.label)
             if est.status == "ok":
-                w.writerow([o.camera, f"{o.alpha_ws_deg:.1f}", f"{est.tilt_deg:.5f}"])
+                w.writerow([o.camera, f"{o.alpha_ws_deg:.1f}", f"{est.tilt_deg:.5f}", f"{o.yaw_deg:.1f}"])
                 rows += 1
     return rows
 
 
-def simulate_tcp(cell: str | None, out: Path, n: int = 12, seed: int = 0) -> int:
-    from screwdrive.devices.sim.calibration_procedure import tcp_observations
+def simulate_tcp(cell: str | None, out: Path, n: int = 25, seed: int = 0) -> int:
+    """The joint procedure on the twin: ``touch_plan(n)`` viewed and touched, one row per point."""
+    from screwdrive.devices.sim.calibration_procedure import joint_observations
+    from screwdrive.executive.studies.cell_edit import write_atomic
+    from screwdrive.perception.calibration import touch_plan
 
     _, _, _, world = _twin(cell)
-    rows = tcp_observations(world, n, seed=seed)
-    with open(out, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(TCP_HEADER)
-        for r in rows:
-            w.writerow([f"{v:.5f}" for v in r])
+    rows = joint_observations(world, touch_plan(max(n, 4)), seed=seed)
+    write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
     return len(rows)
+
+
+def tcp_header(path: Path) -> list[str]:
+    """The joint procedure's header when the file has its columns, else eq. 12's."""
+    try:
+        with open(path, newline="") as fh:
+            first = next(csv.reader(fh), [])
+    except OSError as exc:
+        raise CalibrationInputError(f"{path}: {exc.strerror}") from exc
+    return JOINT_HEADER if all(h in first for h in JOINT_HEADER) else TCP_HEADER
 
 
 def read_csv(path: Path, header: list[str]) -> list[dict]:
@@ -110,20 +134,36 @@ def read_csv(path: Path, header: list[str]) -> list[dict]:
 
 
 def fit_angle(rows: list[dict]) -> dict[str, dict]:
-    """Eq. 10 per camera: delta, N, residuals (alpha_ws - (alpha_cam + delta))."""
+    """Eq. 10 per camera: delta, N, residuals (alpha_ws - (alpha_cam + delta)). With a ``yaw_deg``
+    column that varies (placements at several yaws), ``alpha_ws - alpha_cam = delta + k yaw`` is
+    fitted instead: k is the camera's yaw coupling (the edge seen in perspective), which the cycle
+    removes once the arm has registered the part's yaw."""
     from screwdrive.perception.calibration import angular_offset
 
     out = {}
     for cam in sorted({r["camera"] for r in rows}):
+        mine = [r for r in rows if r["camera"] == cam]
         try:
-            ws = np.array([float(r["alpha_ws_deg"]) for r in rows if r["camera"] == cam])
-            cm = np.array([float(r["alpha_cam_deg"]) for r in rows if r["camera"] == cam])
+            ws = np.array([float(r["alpha_ws_deg"]) for r in mine])
+            cm = np.array([float(r["alpha_cam_deg"]) for r in mine])
+            yaw = np.array([float(r.get("yaw_deg") or 0.0) for r in mine])
         except ValueError as exc:
             raise CalibrationInputError(f"camera {cam}: {exc}") from exc
-        d = angular_offset(ws, cm)
-        res = ws - (cm + d)
+        if not (np.all(np.isfinite(ws)) and np.all(np.isfinite(cm)) and np.all(np.isfinite(yaw))):
+            raise CalibrationInputError(f"camera {cam}: a non-finite angle in the samples")
+        k = None
+        if len(ws) >= 3 and float(np.ptp(yaw)) >= 0.5:
+            A = np.c_[np.ones_like(yaw), yaw]
+            (d, k), *_ = np.linalg.lstsq(A, ws - cm, rcond=None)
+            d, k = float(d), float(k)
+            res = ws - (cm + d + k * yaw)
+        else:
+            d = angular_offset(ws, cm)
+            res = ws - (cm + d)
         out[cam] = {"delta_cal_deg": d, "n": int(len(ws)), "rms_deg": float(np.sqrt(np.mean(res ** 2))),
                     "max_abs_deg": float(np.max(np.abs(res)))}
+        if k is not None:
+            out[cam]["yaw_coupling"] = k
     return out
 
 
@@ -150,6 +190,56 @@ def fit_tcp(rows: list[dict], cell_path: str | None = None) -> dict:
             "rms_mm": sol.rms_m * 1000, "residuals_mm": np.linalg.norm(res, axis=1) * 1000, "success": sol.success}
 
 
+def _ur_pose(row: np.ndarray) -> np.ndarray:
+    from screwdrive.perception.geometry import make_pose
+
+    return make_pose(Rotation.from_rotvec(row[3:6]), row[:3] / 1000.0)
+
+
+def fit_tcp_joint(rows: list[dict], cell_path: str | None = None,
+                  max_residual_mm: float = MAX_RESIDUAL_MM) -> dict:
+    """F_H_C and the tip's translation fitted together from viewed-and-touched points.
+
+    The tool's rotation in the flange stays the cell's (a point touched by a tip says nothing
+    about the bit's axis); the result says which points to re-do and whether the poses separated
+    the camera from the tip (the Jacobian's condition number)."""
+    from screwdrive.devices.cell import default_cell_path, read_cell_file
+    from screwdrive.perception.calibration import CONDITION_WARN, calibrate_camera_tcp_joint
+
+    try:
+        A = np.array([[float(r[h]) for h in JOINT_HEADER] for r in rows])
+    except (ValueError, TypeError) as exc:
+        raise CalibrationInputError(f"bad number in the samples: {exc}") from exc
+    if not np.all(np.isfinite(A)):
+        raise CalibrationInputError("the samples hold a non-finite number")
+    if len(A) < 4:
+        raise CalibrationInputError("the joint fit needs at least four points (nine unknowns)")
+    cf = read_cell_file(Path(cell_path) if cell_path else default_cell_path())
+    F_H_TCP0 = cf.calibration.T_F_TCP.T
+    Tv = np.array([_ur_pose(r[3:9]) for r in A])
+    Tt = np.array([_ur_pose(r[9:15]) for r in A])
+    sol = calibrate_camera_tcp_joint(A[:, :3] / 1000.0, Tv, Tt, cf.calibration.T_F_C.T, F_H_TCP0[:3, 3],
+                                     outlier_m=max_residual_mm / 1000.0)
+    F_H_TCP = F_H_TCP0.copy()
+    F_H_TCP[:3, 3] = sol.t_F_TCP
+    res_mm = np.linalg.norm(sol.residuals_m, axis=1) * 1000
+    redo = [int(i) for i in np.flatnonzero(res_mm > max_residual_mm)]
+    warnings = []
+    if not sol.well_conditioned:
+        warnings.append(f"the poses do not separate the camera from the tool tip (condition {sol.condition:.3g} > "
+                        f"{CONDITION_WARN:g}): touch at more orientations, turned up to +-30 deg about the tool "
+                        "axis and tilted up to +-15 deg (`screwdrive calibrate plan`), not at more points")
+    for i in redo:
+        warnings.append(f"point {i + 1} (CSV line {i + 2}): residual {res_mm[i]:.3f} mm > {max_residual_mm:g} mm: "
+                        "re-touch it (tip centred on the mark, bit seated, no contact force), re-image it (mark "
+                        "whole and in focus, arm still), replace the row and fit again")
+    return {"F_H_C": sol.F_H_C, "F_H_TCP": F_H_TCP, "C_H_TCP": np.linalg.inv(sol.F_H_C) @ F_H_TCP,
+            "n": int(len(A)), "rms_mm": sol.rms_m * 1000, "residuals_mm": res_mm, "success": sol.success,
+            "condition": sol.condition, "singular_values": sol.singular_values,
+            "sigma_t_TCP_mm": sol.sigma_t_TCP_m * 1000, "sigma_t_C_mm": sol.sigma_t_C_m * 1000,
+            "redo": redo, "warnings": warnings, "joint": True, "max_residual_mm": max_residual_mm}
+
+
 def pose_spec(T: np.ndarray) -> dict:
     """A 4x4 pose as a cell file's {xyz, rpy_deg} (extrinsic x-y-z, as PoseSpec reads it)."""
     rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)
@@ -159,33 +249,34 @@ def pose_spec(T: np.ndarray) -> dict:
 def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict | None = None) -> Path:
     """Write ``src`` (the default cell when None) with the calibration results to ``dst``.
 
-    Comments of the source file are not kept (PyYAML). Relative file paths (part, noise profile)
-    are made absolute when ``dst`` is elsewhere. On a twin cell the current truth is pinned in
-    ``geometry.twin_truth`` first (see SimWorld), so the calibrated values do not move the truth.
+    The source's text is edited, not re-dumped (``cell_edit``): its comments and layout are kept,
+    relative paths stay relative (rewritten when ``dst`` is in another folder), and ``dst`` is
+    replaced atomically after the result has been read back as a cell, so a failure leaves
+    ``dst`` as it was. On a twin cell the current truth is pinned in ``geometry.twin_truth``
+    first (see SimWorld), so the calibrated values do not move the truth.
     """
-    from screwdrive.devices.cell import default_cell_path
+    from screwdrive.devices.cell import default_cell_path, read_cell_file
+    from screwdrive.executive.studies.cell_edit import edit_values, rebased_paths, write_atomic
     from screwdrive.spec import schema
 
     sp = Path(src) if src else default_cell_path()
     data = schema.plain(schema.load(sp))  # the bounded reader every user file goes through
-    if sp.resolve().parent != dst.resolve().parent:
-        for key in ("part", "noise_profile"):
-            if data.get(key) and not Path(data[key]).is_absolute():
-                data[key] = str((sp.resolve().parent / data[key]).resolve())
+    text = sp.read_text(encoding="utf-8")
+    edits: dict[tuple[str, ...], object] = dict(rebased_paths(text, sp, dst))
     sim = any(d.get("type") == "sim" for d in data.get("devices", {}).values())
     if tcp is not None and sim and not data.get("geometry", {}).get("twin_truth"):
         world = _twin(str(sp))[3]
-        data["geometry"]["twin_truth"] = {"T_F_C": pose_spec(world.T_F_C), "T_F_TCP": pose_spec(world.T_F_TCP)}
-    cal = data["calibration"]
+        edits[("geometry", "twin_truth")] = {"T_F_C": pose_spec(world.T_F_C), "T_F_TCP": pose_spec(world.T_F_TCP)}
     if angle:
         for cam, r in angle.items():
-            if cam not in cal["stations"]:
+            if cam not in data["calibration"]["stations"]:
                 raise CalibrationInputError(f"{sp}: no station camera {cam!r} in the cell")
-            cal["stations"][cam]["delta_cal_deg"] = round(float(r["delta_cal_deg"]), 5)
+            edits[("calibration", "stations", cam, "delta_cal_deg")] = round(float(r["delta_cal_deg"]), 5)
+            if r.get("yaw_coupling") is not None:
+                edits[("calibration", "stations", cam, "yaw_coupling")] = round(float(r["yaw_coupling"]), 5)
     if tcp:
-        cal["T_F_C"] = pose_spec(tcp["F_H_C"])
-        cal["T_F_TCP"] = pose_spec(tcp["F_H_TCP"])
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    dst.write_text("# Written by `screwdrive calibrate` (paper Sec. 4.3) from " + str(sp) + "\n"
-                   + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+        edits[("calibration", "T_F_C")] = pose_spec(tcp["F_H_C"])
+        edits[("calibration", "T_F_TCP")] = pose_spec(tcp["F_H_TCP"])
+    out = edit_values(text, edits, where=str(sp))
+    write_atomic(dst, out, check=read_cell_file)
     return dst

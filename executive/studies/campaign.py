@@ -28,17 +28,17 @@ What is measured, and against which truth (the twin's ``SimWorld``):
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import sys
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
     from screwdrive.devices.clock import Clock
+    from screwdrive.executive.studies.executors import Executor, TaskRun
 
 
 def marker_points_mm(part) -> np.ndarray:
@@ -151,10 +151,11 @@ def measure_cycle(spec: CycleSpec) -> dict:
         tl = _Timeline(session.clock)
         runner.post_tick.append(tl)
         holder["timeline"] = tl
+        holder["calibration"] = session.cell.calibration
 
         def grab(tree):  # the blackboard is cleared when the session closes: copy what we need now
             st = py_trees.blackboard.Blackboard.storage
-            for k in (keys.STATION_ESTIMATES, keys.STATION_FRAMES, keys.STATION_POSE):
+            for k in (keys.STATION_ESTIMATES, keys.STATION_FRAMES, keys.STATION_POSE, keys.STATION_CHECK):
                 if k in st:
                     holder[k] = st[k]
         runner.post_tick.append(grab)
@@ -178,11 +179,16 @@ def measure_cycle(spec: CycleSpec) -> dict:
             iou[cam] = mask_iou(est.detection.mask, fr.truth.mask)
         compute_ms += float(sum(est.timings_ms.values())) if est.timings_ms else 0.0
     out["iou"] = iou
+    out["station_image_tilt"] = _image_tilt_errors(ests, frames, holder.get("calibration"))
     # Table 2: tilt errors against the true plane (eqs. 14-17)
     roll_t, pitch_t = true_tilt_deg(world.T_WS_P, part)
     pose = holder.get(keys.STATION_POSE)
     out["tilt_true"] = [roll_t, pitch_t]
     out["tilt_est"] = None if pose is None else [float(pose.roll_deg), float(pose.pitch_deg)]
+    check = holder.get(keys.STATION_CHECK)  # the station tilt refined by the registered yaw, and its self-check
+    out["tilt_refined"] = None if check is None else [float(v) for v in check.refined_deg]
+    out["tilt_arm"] = None if check is None else [float(v) for v in check.arm_deg]
+    out["station_check_ok"] = None if check is None else bool(check.ok)
     # Table 3: attained tips in the local frame
     attempts = []
     holes = {h.id: h for h in part.holes}
@@ -232,6 +238,42 @@ def measure_cycle(spec: CycleSpec) -> dict:
     return out
 
 
+class _TruthBox:
+    """A detector that returns the twin's true part box and mask: the paper's method with a perfect
+    segmenter, to tell the model's share of its error from the method's own."""
+
+    def __init__(self, label: str, truth) -> None:
+        self.label, self.truth = label, truth
+
+    def detect(self, image) -> list:
+        from screwdrive.perception.detector import Detection
+
+        x0, y0, x1, y1 = self.truth.box
+        return [Detection(self.label, 1.0, (float(x0), float(y0), float(x1 + 1), float(y1 + 1)), self.truth.mask)]
+
+
+def _image_tilt_errors(ests: dict, frames: dict, calibration) -> dict[str, dict[str, float]]:
+    """Per station camera: the true edge tilt in the image, the cycle's estimate's error, and (for
+    the paper's method) the error of the same method on the same image with the true box as its ROI."""
+    from screwdrive.perception.station import StationSettings, estimate_station_pose
+
+    out: dict[str, dict[str, float]] = {}
+    for cam, est in sorted(ests.items()):
+        fr = frames.get(cam)
+        truth = getattr(fr, "truth", None)
+        if fr is None or truth is None or not np.isfinite(est.tilt_deg):
+            continue
+        row = {"true_deg": float(truth.tilt_deg), "error_deg": float(est.tilt_deg - truth.tilt_deg)}
+        if est.method == "paper" and calibration is not None and cam in calibration.stations:
+            spec = calibration.stations[cam]
+            ref = estimate_station_pose(fr.image, _TruthBox(est.label, truth), StationSettings(), "paper",
+                                        label=est.label, intrinsics=spec.intrinsics.intrinsics)
+            if np.isfinite(ref.tilt_deg):
+                row["true_box_error_deg"] = float(ref.tilt_deg - truth.tilt_deg)
+        out[cam] = row
+    return out
+
+
 # ------------------------------------------------------------------------------ many cycles
 
 def progress(done: int, total: int, t0: float, label: str = "", stream=sys.stderr) -> None:
@@ -259,37 +301,43 @@ def _worker_init() -> None:
 
 
 def run_cycles(specs: list[CycleSpec], jobs: int = 1, label: str = "", stream=sys.stderr,
-               on_result: Callable[[dict], None] | None = None) -> list[dict]:
-    """Run the cycles (in ``jobs`` processes when > 1); results in the order of ``specs``."""
+               on_result: Callable[[dict], None] | None = None, executor: Executor | None = None) -> list[dict]:
+    """Run the cycles (in ``jobs`` processes when > 1, or on ``executor``); results in the order of ``specs``."""
+    return cycle_run(specs, jobs, label, stream, on_result, executor).results
+
+
+def cycle_run(specs: list[CycleSpec], jobs: int = 1, label: str = "", stream=sys.stderr,
+              on_result: Callable[[dict], None] | None = None, executor: Executor | None = None) -> TaskRun:
+    """``run_cycles`` with how they ran (executor, workers, retried and lost cycles)."""
+    from screwdrive.executive.studies import executors
+
+    executor = executor or executors.LOCAL
+    ship = executors.plan_shipment(executor, [p for s in specs for p in (s.tree, s.cell)])
+    work = [replace(s, tree=ship.portable(s.tree) or s.tree, cell=ship.portable(s.cell)) for s in specs]
     t0 = time.perf_counter()
-    results: list[dict | None] = [None] * len(specs)
     progress(0, len(specs), t0, label, stream)
-    if jobs <= 1 or len(specs) <= 1:
-        for i, s in enumerate(specs):
-            results[i] = _safe_measure(s)
-            progress(i + 1, len(specs), t0, label, stream)
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(min(jobs, len(specs)), initializer=_worker_init) as pool:
-            for n, (i, r) in enumerate(pool.imap_unordered(_indexed, list(enumerate(specs))), start=1):
-                results[i] = r
-                progress(n, len(specs), t0, label, stream)
-    return [r for r in results if r is not None]
 
+    def done(n: int, total: int, _i: int, r: dict) -> None:
+        progress(n, total, t0, label, stream)
+        if on_result is not None:
+            on_result(r)
 
-def _indexed(item: tuple[int, CycleSpec]) -> tuple[int, dict]:
-    return item[0], _safe_measure(item[1])
+    return executors.run_tasks(_safe_measure, work, jobs=jobs, executor=executor, on_lost=_failed, on_done=done,
+                               initializer=_worker_init, start_method="spawn", working_dir=ship.working_dir)
 
 
 def _safe_measure(spec: CycleSpec) -> dict:
     try:
         return measure_cycle(spec)
     except Exception as exc:  # noqa: BLE001 - one broken cycle is a reported cycle, not a crash
-        return {"seed": spec.seed, "method": spec.method, "status": "error", "error": f"{type(exc).__name__}: {exc}",
-                "time_s": math.nan, "wall_s": 0.0, "holes_ok": 0, "holes": 0, "iou": {}, "tilt_true": None,
-                "tilt_est": None, "tilt_meas": None, "attempts": [], "station_branch_s": None,
-                "parallel_saving_s": None,
-                "station_compute_ms": 0.0, "double_screws": 0}
+        return _failed(spec, f"{type(exc).__name__}: {exc}")
+
+
+def _failed(spec: CycleSpec, error: str) -> dict:
+    return {"seed": spec.seed, "method": spec.method, "status": "error", "error": error,
+            "time_s": math.nan, "wall_s": 0.0, "holes_ok": 0, "holes": 0, "iou": {}, "tilt_true": None,
+            "tilt_est": None, "tilt_meas": None, "attempts": [], "station_branch_s": None,
+            "parallel_saving_s": None, "station_compute_ms": 0.0, "double_screws": 0}
 
 
 # ------------------------------------------------------------------------------ aggregation
@@ -329,6 +377,12 @@ def aggregate(cycles: list[dict], part) -> dict:
             mx.append(abs(c["tilt_est"][0] - c["tilt_meas"][0]))
             my.append(abs(c["tilt_est"][1] - c["tilt_meas"][1]))
     out["tilt_error_meas_deg"] = {"x": _ms(mx), "y": _ms(my)} if mx else None
+    rx = [abs(c["tilt_refined"][0] - c["tilt_true"][0]) for c in cycles if c.get("tilt_refined") and c["tilt_true"]]
+    ry = [abs(c["tilt_refined"][1] - c["tilt_true"][1]) for c in cycles if c.get("tilt_refined") and c["tilt_true"]]
+    out["tilt_error_refined_deg"] = {"x": _ms(rx), "y": _ms(ry)} if rx else None
+    checks = [c["station_check_ok"] for c in cycles if c.get("station_check_ok") is not None]
+    out["station_check_failed"] = int(sum(not ok for ok in checks)) if checks else None
+    out["image_tilt"] = image_tilt_attribution(cycles)
     per_hole = []
     for h in part.holes:
         pts = np.array([a["local_mm"] for a in atts if a["hole"] == h.id], float).reshape(-1, 3)
@@ -356,6 +410,7 @@ def aggregate(cycles: list[dict], part) -> dict:
             row.update(accuracy_meas_mm=sm.accuracy, repeatability_meas_mm=sm.repeatability,
                        accuracy_xy_meas_mm=smxy.accuracy, repeatability_xy_meas_mm=smxy.repeatability,
                        sd_xyz_meas_mm=[float(v) for v in (meas - sm.barycentre).std(0, ddof=1)],
+                       bias_meas_mm=[float(v) for v in sm.barycentre - refs.mean(0)],
                        deviations_xy_meas_mm=[[float(d[0]), float(d[1])] for d in meas - sm.barycentre])
         per_hole.append(row)
     out["per_hole"] = per_hole
@@ -369,6 +424,32 @@ def aggregate(cycles: list[dict], part) -> dict:
     for a in atts:
         codes[a["code"]] = codes.get(a["code"], 0) + 1
     out["codes"] = codes
+    return out
+
+
+def image_tilt_attribution(cycles: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per station camera, where the image-plane tilt error comes from: its mean |error| with the
+    cycle's ROI and with the true box (the paper's method only), and how it grows with the part's
+    tilt (least-squares slope of |error| over |true tilt|, deg per deg; with its value at 0)."""
+    out: dict[str, dict[str, Any]] = {}
+    cams = sorted({cam for c in cycles for cam in (c.get("station_image_tilt") or {})})
+    for cam in cams:
+        rows = [c["station_image_tilt"][cam] for c in cycles if cam in (c.get("station_image_tilt") or {})]
+        t = np.array([abs(r["true_deg"]) for r in rows])
+        e = np.array([abs(r["error_deg"]) for r in rows])
+        row: dict[str, Any] = {"n": len(rows), "error_deg": _ms(e)}
+        if len(rows) >= 3 and np.ptp(t) > 0:
+            slope, at0 = np.polyfit(t, e, 1)
+            row.update(per_deg_of_tilt=float(slope), at_zero_tilt_deg=float(at0))
+        boxed = [r for r in rows if "true_box_error_deg" in r]
+        if boxed:
+            tb = np.array([abs(r["true_box_error_deg"]) for r in boxed])
+            row["true_box_error_deg"] = _ms(tb)
+            tt = np.array([abs(r["true_deg"]) for r in boxed])
+            if len(boxed) >= 3 and np.ptp(tt) > 0:  # the method's own growth, the model's box aside
+                slope, at0 = np.polyfit(tt, tb, 1)
+                row.update(true_box_per_deg_of_tilt=float(slope), true_box_at_zero_tilt_deg=float(at0))
+        out[cam] = row
     return out
 
 
@@ -393,7 +474,7 @@ def load_part_for(tree: str, cell: str | None = None):
 
 def run_campaign(tree: str, cycles: int, seed: int = 0, jobs: int = 1, baseline: str | None = None,
                  cell: str | None = None, noise: dict | None = None, method: str = "default",
-                 stream=sys.stderr) -> tuple[dict, dict[str, list[dict]]]:
+                 stream=sys.stderr, executor: Executor | None = None) -> tuple[dict, dict[str, list[dict]]]:
     """N cycles (seeds seed..seed+N-1) with ``method``, and the same seeds with ``baseline``."""
     t0 = time.perf_counter()
     part = load_part_for(tree, cell)
@@ -401,10 +482,13 @@ def run_campaign(tree: str, cycles: int, seed: int = 0, jobs: int = 1, baseline:
     specs = [CycleSpec(tree, s, method, cell, noise) for s in seeds]
     if baseline:
         specs += [CycleSpec(tree, s, baseline, cell, noise) for s in seeds]
-    res = run_cycles(specs, jobs, label=f"{method}" + (f"+{baseline}" if baseline else ""), stream=stream)
+    ran = cycle_run(specs, jobs, label=f"{method}" + (f"+{baseline}" if baseline else ""), stream=stream,
+                    executor=executor)
+    res = ran.results
     main = [r for r in res if r["method"] == method]
     rep = aggregate(main, part)
-    rep.update(tree=str(tree), method=method, seeds=seeds, jobs=jobs, noise_override=noise or None)
+    rep.update(tree=str(tree), method=method, seeds=seeds, jobs=jobs, noise_override=noise or None,
+               executor=ran.stats.executor, retried=ran.stats.retried, lost=ran.stats.lost)
     per = {method: main}
     if baseline:
         bl = [r for r in res if r["method"] == baseline]
@@ -451,7 +535,7 @@ def _sq_error(cycles: list[dict]) -> float:
 
 
 def attribute(tree: str, cycles: int, seed: int = 0, jobs: int = 1, cell: str | None = None,
-              method: str = "default", stream=sys.stderr) -> dict:
+              method: str = "default", stream=sys.stderr, executor: Executor | None = None) -> dict:
     """Each source alone (all others off) on the same seeds; its share of the per-hole error.
 
     The share is of the mean squared tip error (bias² + scatter², i.e. what ΔL² and r² are made
@@ -473,7 +557,7 @@ def attribute(tree: str, cycles: int, seed: int = 0, jobs: int = 1, cell: str | 
                 others = _merge(others, ov)
         runs[name] = others
     specs = [CycleSpec(tree, s, method, cell, ov) for ov in runs.values() for s in seeds]
-    res = run_cycles(specs, jobs, label="attribute", stream=stream)
+    res = run_cycles(specs, jobs, label="attribute", stream=stream, executor=executor)
     by = {name: res[i * len(seeds):(i + 1) * len(seeds)] for i, name in enumerate(runs)}
     floor = _sq_error(by["all off"])
     rows = []
@@ -511,6 +595,7 @@ def capability(attempts: list[dict], screws: list[str], fits: list[str], part, e
     ``none`` = no chamfer. Assumes the positioning error does not depend on the hole size (the
     arm camera sees smaller holes with fewer pixels: not modelled here).
     """
+    from screwdrive.perception.metrics import clopper_pearson
     from screwdrive.perception.part import clearance_diameter_mm, max_misalignment_mm, nominal_diameter_mm
 
     ref = part.holes[0]
@@ -526,7 +611,11 @@ def capability(attempts: list[dict], screws: list[str], fits: list[str], part, e
             D = clearance_diameter_mm(s, f)
             allow = max_misalignment_mm(D, d, ch)
             ok = int(np.sum(mis <= allow)) if len(mis) else 0
+            p99 = float(np.percentile(mis, 99)) if len(mis) else None
+            ci = clopper_pearson(ok, len(mis)) if len(mis) else (None, None)
             rows.append({"screw": s, "fit": f, "hole_mm": D, "chamfer_mm": round(ch, 3), "allowance_mm": allow,
-                         "n": int(len(mis)), "success": ok / len(mis) if len(mis) else None,
-                         "misalignment_p99_mm": float(np.percentile(mis, 99)) if len(mis) else None})
+                         "n": int(len(mis)), "successes": ok, "success": ok / len(mis) if len(mis) else None,
+                         "success_ci95": list(ci), "misalignment_p99_mm": p99,
+                         # how far the worst 1 % of contacts stay inside the allowance (negative: outside)
+                         "margin_p99_mm": None if p99 is None else float(allow - p99)})
     return rows

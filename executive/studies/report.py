@@ -7,6 +7,8 @@ import math
 from pathlib import Path
 from typing import Any, TypedDict
 
+from screwdrive.executive.studies import fidelity
+
 
 class _PaperFigures(TypedDict):
     iou: dict[str, tuple[float, float]]  # camera -> (mean, SD)
@@ -55,11 +57,21 @@ def targets_check(rep: dict) -> list[str]:
     return out
 
 
+def _executor_note(rep: dict) -> str:
+    """`` on ray:head:6379, 1 cycle retried after a lost worker`` (nothing for the local pool)."""
+    if rep.get("executor", "local") == "local":
+        return ""
+    n, lost = rep.get("retried", 0), rep.get("lost", 0)
+    return (f" on {rep['executor']}, {n} cycle(s) retried after a lost worker"
+            + (f", {lost} lost (reported as errors)" if lost else ""))
+
+
 def markdown(rep: dict) -> str:
     base = rep.get("baseline")
     L = [f"# Campaign: {rep['tree']} — {rep['cycles']} cycles, seeds {rep['seeds'][0]}..{rep['seeds'][-1]}", ""]
     L.append(f"Method `{rep['method']}`" + (f", baseline `{base['method']}` on the same seeds" if base else "")
-             + f". Wall time {rep['wall_s']:.1f} s with {rep['jobs']} job(s). Noise profile: "
+             + f". Wall time {rep['wall_s']:.1f} s with {rep['jobs']} job(s)" + _executor_note(rep)
+             + ". Noise profile: "
              f"`{rep.get('noise_profile', 'devices/sim/noise_profile.yaml')}`"
              + (f", overrides {json.dumps(rep['noise_override'])}" if rep.get("noise_override") else "") + ".")
     L.append("")
@@ -85,20 +97,26 @@ def markdown(rep: dict) -> str:
     def pm_sd(v: dict | None) -> str:
         return "—" if not v or v.get("mean") is None else f"{_f(v['mean'])} ± {_f(v['sd'])}"
 
-    for key, what in (("tilt_error_deg", "true"), ("tilt_error_meas_deg", "as measured")):
+    for key, what in (("tilt_error_deg", "true"), ("tilt_error_meas_deg", "as measured"),
+                      ("tilt_error_refined_deg", "refined by the arm's yaw, true")):
         if not rep.get(key):
             continue
         for ax in ("x", "y"):
             v = rep[key][ax]
             bv = (base.get(key) or {}).get(ax) if base else None
-            pm = PAPER["tilt_error_deg"][ax]
+            pm = fidelity.PAPER_TILT_DEG[fidelity.part_key(rep)][ax]
             cells = [f"Δθ{ax} ({what})", pm_sd(v)]
             if base:
                 cells += [pm_sd(bv), _ratio(v.get("mean"), (bv or {}).get("mean"))]
             cells.append(f"{pm[0]} ± {pm[1]}")
             L.append("| " + " | ".join(cells) + " |")
     L += ["", "True: against the twin's true plane. As measured: against the plane the simulated OptoTrak "
-          "measures (noisy markers, eqs. 13-16), as the paper's Table 2 is; this is what compares with the paper."]
+          "measures (noisy markers, eqs. 13-16), as the paper's Table 2 is; this is what compares with the paper. "
+          "Refined: the station's tilt with each camera's yaw coupling (`calibrate angle`) removed at the yaw the "
+          "arm registered, after the holes are registered (`/station/check`)."]
+    if rep.get("station_check_failed") is not None:
+        L += ["", f"Station self-check (station tilt against the registered plane): {rep['station_check_failed']} "
+              f"of {rep['cycles']} cycles disagreed beyond the bound."]
     L += ["", "## Table 3: ISO 9283 position accuracy ΔL and repeatability r per hole (mm, local frame)", ""]
     cols = "| hole | n | ΔL | r | ΔL xy | r xy | ΔL meas | r meas |" \
         + (" ΔL base | r base | ΔL base meas | r base meas |" if base else "") + " ΔL paper | r paper |"
@@ -135,6 +153,7 @@ def markdown(rep: dict) -> str:
     L.append(row("saved by running it beside navigation (s, mean)", rep["parallel_saving_s"]["mean"],
                  base["parallel_saving_s"]["mean"] if base else None, "—"))
     L += ["", "Station branch = lights + capture (virtual) + station perception compute (measured here).", ""]
+    L += fidelity.markdown(rep)
     miss = targets_check(rep)
     L += ["## Targets", ""]
     L += [f"- MISSED: {m}" for m in miss] or ["- all met"]
@@ -159,8 +178,45 @@ def markdown(rep: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def _sidecar(png: Path, data: dict) -> None:
+    """The numbers a figure draws, beside it (``x.png`` -> ``x_data.json``): what a reader or a test
+    checks, since a picture cannot be."""
+    png.with_name(png.stem + "_data.json").write_text(json.dumps(data, indent=1, default=float))
+
+
+def fig8_data(r: dict, measured: bool) -> list[dict]:
+    """Per hole: the attained tips in the screwing plane relative to the commanded point (so the
+    bias shows, not only the scatter about the barycentre), the barycentre (= bias), ΔL and r."""
+    dev_key, bias_key, acc_key, rep_key = (
+        ("deviations_xy_meas_mm", "bias_meas_mm", "accuracy_meas_mm", "repeatability_meas_mm") if measured
+        else ("deviations_xy_mm", "bias_mm", "accuracy_mm", "repeatability_mm"))
+    out = []
+    for h in r["per_hole"]:
+        bias = (h.get(bias_key) or [0.0, 0.0, 0.0])[:2]
+        pts = [[d[0] + bias[0], d[1] + bias[1]] for d in h.get(dev_key) or []]
+        out.append({"hole": h["id"], "points_mm": pts, "barycentre_mm": list(bias), "accuracy_mm": h.get(acc_key),
+                    "repeatability_mm": h.get(rep_key)})
+    return out
+
+
+def tilt_data(cycles: dict[str, list[dict]]) -> dict[str, dict[str, list[float]]]:
+    """Per method: the station's roll and pitch errors (est - true), and the refined ones if any."""
+    out = {}
+    for name, cs in cycles.items():
+        ok = [c for c in cs if c.get("tilt_est") and c.get("tilt_true")]
+        d = {"roll": [c["tilt_est"][0] - c["tilt_true"][0] for c in ok],
+             "pitch": [c["tilt_est"][1] - c["tilt_true"][1] for c in ok]}
+        ref = [c for c in ok if c.get("tilt_refined")]
+        if ref:
+            d["roll_refined"] = [c["tilt_refined"][0] - c["tilt_true"][0] for c in ref]
+            d["pitch_refined"] = [c["tilt_refined"][1] - c["tilt_true"][1] for c in ref]
+        out[name] = d
+    return out
+
+
 def plots(rep: dict, cycles: dict[str, list[dict]], out: Path) -> list[str]:
-    """Fig. 8 per method, the tilt errors and IoU histograms. Returns the files written."""
+    """Fig. 8 per method (with its bias), the tilt errors per method on their own axes. Each PNG
+    gets a JSON sidecar with the numbers it draws. Returns the files written."""
     try:
         import matplotlib
 
@@ -174,50 +230,100 @@ def plots(rep: dict, cycles: dict[str, list[dict]], out: Path) -> list[str]:
     for label, r, measured in variants:
         if not r:
             continue
-        dev_key, rep_key = (("deviations_xy_meas_mm", "repeatability_meas_mm") if measured
-                            else ("deviations_xy_mm", "repeatability_mm"))
-        if measured and not any(h.get(dev_key) for h in r["per_hole"]):
+        data = fig8_data(r, bool(measured))
+        if measured and not any(h["points_mm"] for h in data):
             continue
-        holes = r["per_hole"]
-        fig, axes = plt.subplots(2, math.ceil(len(holes) / 2), figsize=(3.2 * math.ceil(len(holes) / 2), 6.6),
-                                 squeeze=False)
-        for ax, h in zip(axes.ravel(), holes, strict=False):
-            d = h.get(dev_key) or []
-            if d:
-                xs, ys = zip(*d, strict=True)
-                ax.scatter(xs, ys, s=8, alpha=0.7)
-            rr = h.get(rep_key)
+        cols = math.ceil(len(data) / 2)
+        fig, axes = plt.subplots(2, cols, figsize=(3.2 * cols, 6.6), squeeze=False)
+        for ax, h in zip(axes.ravel(), data, strict=False):
+            pts, (bx, by), rr = h["points_mm"], h["barycentre_mm"], h["repeatability_mm"]
+            if pts:
+                xs, ys = zip(*pts, strict=True)
+                ax.scatter(xs, ys, s=8, alpha=0.7, label="attained tips")
+            ax.plot([0], [0], "k+", ms=10, label="commanded")
+            ax.plot([bx], [by], "rx", ms=8, label="barycentre")
+            if bx or by:
+                ax.annotate("", (bx, by), (0, 0), arrowprops={"arrowstyle": "->", "color": "r"})
+            reach = max([abs(v) for p in pts for v in p] + [abs(bx) + (rr or 0), abs(by) + (rr or 0), 1e-3])
             if rr:
-                ax.add_patch(plt.Circle((0, 0), rr, fill=False, ls="--", color="k"))
-                lim = max(rr, max((abs(v) for p in d for v in p), default=0.0)) * 1.15
-                ax.set_xlim(-lim, lim)
-                ax.set_ylim(-lim, lim)
+                ax.add_patch(plt.Circle((bx, by), rr, fill=False, ls="--", color="k"))
+            lim = reach * 1.15
+            ax.set_xlim(-lim, lim)
+            ax.set_ylim(-lim, lim)
             ax.set_aspect("equal")
-            ax.set_title(f"hole {h['id']}: r = {_f(rr)} mm", fontsize=9)
+            ax.set_title(f"hole {h['hole']}: ΔL = {_f(h['accuracy_mm'])}, r = {_f(rr)} mm", fontsize=9)
             ax.set_xlabel("Δx / mm", fontsize=8)
             ax.set_ylabel("Δy / mm", fontsize=8)
             ax.tick_params(labelsize=7)
-        fig.suptitle(f"Fig. 8 on the twin ({r['method']}, {'as measured' if measured else 'true'}): attained "
-                     "tips about the barycentre, dashed: repeatability r", fontsize=10)
+        axes.ravel()[0].legend(fontsize=6, loc="upper left")
+        fig.suptitle(f"Fig. 8 on the twin ({r['method']}, {'as measured' if measured else 'true'}): attained tips "
+                     "about the commanded point (+); x: barycentre (the bias, ΔL in-plane), dashed: r about it",
+                     fontsize=9)
         fig.tight_layout()
         p = out / f"fig8_repeatability{label}.png"
         fig.savefig(p, dpi=90)
         plt.close(fig)
+        _sidecar(p, {"method": r["method"], "measured": bool(measured), "holes": data})
         written.append(p.name)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    for name, cs in cycles.items():
-        ex = [c["tilt_est"][0] - c["tilt_true"][0] for c in cs if c["tilt_est"] and c["tilt_true"]]
-        ey = [c["tilt_est"][1] - c["tilt_true"][1] for c in cs if c["tilt_est"] and c["tilt_true"]]
-        axes[0].hist(ex, bins=20, alpha=0.6, label=name)
-        axes[1].hist(ey, bins=20, alpha=0.6, label=name)
-    axes[0].set_title("roll error (est − true) / deg", fontsize=9)
-    axes[1].set_title("pitch error (est − true) / deg", fontsize=9)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "tilt_errors.png", dpi=90)
-    plt.close(fig)
-    written.append("tilt_errors.png")
+    td = tilt_data(cycles)
+    if td:
+        fig, axes = plt.subplots(len(td), 2, figsize=(9, 3.0 * len(td)), squeeze=False)
+        for row, (name, d) in zip(axes, td.items(), strict=True):
+            for ax, what in zip(row, ("roll", "pitch"), strict=True):
+                ax.hist(d[what], bins=20, alpha=0.6, label="station")
+                if d.get(f"{what}_refined"):
+                    ax.hist(d[f"{what}_refined"], bins=20, alpha=0.6, label="refined by the arm's yaw")
+                ax.axvline(0.0, color="k", lw=0.8)
+                ax.set_title(f"{name}: {what} error (est − true) / deg", fontsize=9)  # each method its own axes
+                ax.tick_params(labelsize=7)
+                ax.legend(fontsize=7)
+        fig.tight_layout()
+        p = out / "tilt_errors.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        _sidecar(p, {"methods": td})
+        written.append(p.name)
     return written
+
+
+def capability_plot(rows: list[dict], screws: list[str], fits: list[str], path: Path) -> bool:
+    """Predicted insertion success per screw and fit, with each bar's 95 % interval (Clopper-Pearson:
+    a finite number of contacts cannot show 100 %) and its margin (allowance minus the 99th
+    percentile misalignment). A JSON sidecar holds the numbers. False without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+    except ImportError:
+        return False
+    fig, ax = plt.subplots(figsize=(8, 4.0))
+    w = 0.8 / len(fits)
+    bars = []
+    for j, f in enumerate(fits):
+        rs = [next(r for r in rows if r["screw"] == s and r["fit"] == f) for s in screws]
+        v = np.array([100 * (r["success"] or 0.0) for r in rs])
+        lo = np.array([100 * (r["success_ci95"][0] or 0.0) for r in rs])
+        hi = np.array([100 * (r["success_ci95"][1] or 0.0) for r in rs])
+        x = np.arange(len(screws)) + j * w
+        ax.bar(x, v, w, label=f, yerr=[v - lo, hi - v], capsize=3, error_kw={"lw": 0.8})
+        for xi, r in zip(x, rs, strict=True):
+            if r.get("margin_p99_mm") is not None:
+                ax.text(xi, 2, f"{r['margin_p99_mm']:+.2f}", rotation=90, ha="center", va="bottom", fontsize=6)
+        bars += [{"screw": r["screw"], "fit": f, "success": r["success"], "ci95": r["success_ci95"],
+                  "margin_p99_mm": r.get("margin_p99_mm"), "n": r["n"]} for r in rs]
+    ax.set_xticks(np.arange(len(screws)) + w * (len(fits) - 1) / 2, screws)
+    ax.set_ylabel("predicted insertion success / %")
+    ax.set_ylim(0, 105)
+    ax.legend(title="ISO 273 fit", fontsize=8)
+    ax.set_title("Which screws can this cell drive? (twin, eq. 25 with chamfer; bars: 95 % interval; "
+                 "text: margin mm at p99)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    _sidecar(path, {"bars": bars})
+    return True
 
 
 def write(rep: dict, cycles: dict[str, list[dict]], out: Path) -> list[str]:

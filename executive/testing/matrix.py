@@ -3,13 +3,15 @@ scenario's ``expect:`` block (``assertions.failures``), on one process or a pool
 
 from __future__ import annotations
 
-import multiprocessing
 import tempfile
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from screwdrive.executive.studies.executors import Executor, TaskRun
 
 
 def scenario_files(args: Sequence[str] | None) -> list[Path]:
@@ -45,13 +47,14 @@ def run_case(tree: str, scenario: str, seed: int, overrides: dict | None = None,
              max_time_s: float = 900.0) -> dict[str, Any]:
     """One run of the matrix, as a plain (picklable, JSON-able) dict; never raises."""
     from screwdrive.devices.sim.scenario import load_scenario
+    from screwdrive.executive.run.session import resolve_tree_path
     from screwdrive.executive.testing.assertions import failures
     from screwdrive.executive.testing.harness import run_tree
 
     t0 = time.perf_counter()
     name = Path(scenario).stem
     try:
-        sc = load_scenario(scenario)
+        sc = load_scenario(resolve_tree_path(scenario))  # a shipped name on a Ray worker
         name = sc.name or name
         with tempfile.TemporaryDirectory(prefix="screwdrive-test-") as tmp:
             r = run_tree(tree, cell=cell, seed=seed, scenario=sc, overrides=overrides, journal=":memory:",
@@ -70,28 +73,43 @@ def _run_star(job: tuple) -> dict[str, Any]:
     return run_case(*job)
 
 
+def _lost_case(job: tuple, reason: str) -> dict[str, Any]:
+    """A run its executor could not carry out (a Ray worker lost on every try): an error case."""
+    return {"scenario": Path(job[1]).stem, "file": str(job[1]), "seed": job[2], "status": "error", "passed": False,
+            "reason": f"error: {reason}", "reasons": [reason], "explain": "", "time_s": 0.0, "ticks": 0,
+            "wall_s": 0.0}
+
+
 def run_matrix(tree: str, scenarios: Sequence[str | Path], seeds: Sequence[int], *, jobs: int = 1,
                overrides: dict | None = None, cell: str | None = None, max_time_s: float = 900.0,
-               progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Every (scenario, seed) through ``run_case``, on ``jobs`` processes; results in matrix order.
-    ``progress(done, total, case)`` is called as each run finishes."""
+               progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+               executor: Executor | None = None) -> list[dict[str, Any]]:
+    """Every (scenario, seed) through ``run_case``, on ``jobs`` processes or ``executor``; results in
+    matrix order. ``progress(done, total, case)`` is called as each run finishes."""
+    return matrix_run(tree, scenarios, seeds, jobs=jobs, overrides=overrides, cell=cell, max_time_s=max_time_s,
+                      progress=progress, executor=executor).results
+
+
+def matrix_run(tree: str, scenarios: Sequence[str | Path], seeds: Sequence[int], *, jobs: int = 1,
+               overrides: dict | None = None, cell: str | None = None, max_time_s: float = 900.0,
+               progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+               executor: Executor | None = None) -> TaskRun:
+    """``run_matrix`` with how the runs ran (executor, workers, retried and lost runs)."""
+    from screwdrive.executive.studies import executors
+
+    executor = executor or executors.LOCAL
     work = [(str(tree), str(sc), seed, overrides, cell, max_time_s) for sc in scenarios for seed in seeds]
-    results: list[dict] = []
-    if jobs <= 1 or len(work) <= 1:
-        for i, job in enumerate(work, 1):
-            results.append(_run_star(job))
-            if progress:
-                progress(i, len(work), results[-1])
-    else:
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ctx.Pool(min(jobs, len(work))) as pool:
-            for i, case in enumerate(pool.imap_unordered(_run_star, work), 1):
-                results.append(case)
-                if progress:
-                    progress(i, len(work), case)
-    order = {(str(sc), seed): k for k, (_, sc, seed, *_rest) in enumerate(work)}
-    return sorted(results, key=lambda c: order[(c["file"], c["seed"])])
+    ship = executors.plan_shipment(executor, [str(tree), cell, *map(str, scenarios)])
+    sent = [(ship.portable(t), ship.portable(sc), seed, ov, ship.portable(c), mt) for t, sc, seed, ov, c, mt in work]
+
+    def done(n: int, total: int, i: int, case: dict[str, Any]) -> None:
+        case["file"] = work[i][1]  # the scenario as the caller named it, not as it was shipped
+        if progress:
+            progress(n, total, case)
+
+    # fork keeps the pool's start-up cheap where it exists (a matrix is many short runs)
+    return executors.run_tasks(_run_star, sent, jobs=jobs, executor=executor, on_lost=_lost_case, on_done=done,
+                               start_method="fork", working_dir=ship.working_dir)
 
 
 def seed_label(seeds: Sequence[int]) -> str:

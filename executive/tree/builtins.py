@@ -17,7 +17,7 @@ from screwdrive.behaviours.basic import COMPARISONS, STATUSES
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.gated import GatedDecorator
 from screwdrive.behaviours.framework.registry import NodeParams, NodeSpec, NoParams
-from screwdrive.behaviours.screwing import ForEachHole
+from screwdrive.behaviours.screwing import ForEachHole, current_settings
 from screwdrive.spec.schema import Invalid, PositiveInt, Range
 
 
@@ -87,9 +87,11 @@ class RecordedRetry(GatedDecorator, decorators.Retry):
 
     The count is keyed by the node's path in the tree and, under ``for_each_hole``, the hole being
     worked on (/holes/current): each hole has its own budget, and the same node of the same tree
-    file finds its count again after a restart. A budget already spent on entry fails at once
-    without ticking the child. A success sets the count back to 0: the budget is for failures in a
-    row, as in py_trees. A preemption (a safety stop, a halt) is not a failure and counts nothing.
+    file finds its count again after a restart. The outermost retry below a ``for_each_hole`` (the
+    hole's retry) takes the hole's own ``attempts`` from /holes/plan where one is given. A budget
+    already spent on entry fails at once without ticking the child. A success sets the count back
+    to 0: the budget is for failures in a row, as in py_trees. A preemption (a safety stop, a halt)
+    is not a failure and counts nothing.
     """
 
     def __init__(self, name: str, child: behaviour.Behaviour, num_failures: int, ctx: Context):
@@ -97,6 +99,8 @@ class RecordedRetry(GatedDecorator, decorators.Retry):
         self.ctx = ctx
         self.bb = self.attach_blackboard_client(name=name)
         self.bb.register_key(keys.CURRENT_HOLE, access=Access.READ)
+        self.bb.register_key(keys.HOLE_PLAN, access=Access.READ)
+        self.attempts = num_failures  # the tree's; a hole's own replaces it for that hole
         self.key = ""
         self._spent = False
 
@@ -111,7 +115,20 @@ class RecordedRetry(GatedDecorator, decorators.Retry):
             at = at.parent
         return f"retry:{'/'.join(reversed(names))}" + (f"[hole {hole}]" if hole else "")
 
+    def hole_attempts(self) -> int | None:
+        """The current hole's own attempts when this is the outermost retry below a for_each_hole."""
+        at = self.parent
+        while at is not None and not isinstance(at, ForEachHole):
+            if isinstance(at, RecordedRetry):
+                return None  # an inner retry keeps the tree's count
+            at = at.parent
+        if at is None or not self.bb.exists(keys.CURRENT_HOLE):
+            return None
+        return current_settings(self.bb, str(self.bb.get(keys.CURRENT_HOLE))).attempts
+
     def initialise(self) -> None:
+        own = self.hole_attempts()
+        self.num_failures = own if own is not None else self.attempts
         self.key = self.counter_key()
         self.failures = self.ctx.record.counter(self.key)
         self._spent = self.failures >= self.num_failures
@@ -169,7 +186,7 @@ SPECS: list[NodeSpec] = [
     NodeSpec("retry", "decorator", RetryParams,
              lambda name, child, p, ctx: RecordedRetry(name, child, p.attempts, ctx),
              "Re-runs a failing child until it succeeds or fails `attempts` times; counted in the journal, per hole.",
-             reads=(keys.CURRENT_HOLE,), category="decorator"),
+             reads=(keys.CURRENT_HOLE, keys.HOLE_PLAN), category="decorator"),
     _decorator("repeat", "Re-runs a succeeding child `times` times (-1: forever); fails when it fails.",
                lambda name, child, p, ctx: decorators.Repeat(name=name, child=child, num_success=p.times),
                RepeatParams),

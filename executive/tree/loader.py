@@ -34,6 +34,7 @@ import yaml
 
 from screwdrive.behaviours.framework.context import Context
 from screwdrive.behaviours.framework.registry import NodeSpec, Registry
+from screwdrive.perception.part import Part, load_part
 from screwdrive.spec import schema
 from screwdrive.spec.schema import Converter, LDict, LList, Mark, Problem, SpecError, did_you_mean
 from screwdrive.trees import trees_root
@@ -56,6 +57,7 @@ class NodeDesc:
     params: Any
     mark: Mark
     children: list[NodeDesc] = field(default_factory=list)
+    source: Any = None  # the parameters as written ($refs resolved), with their marks for later checks
 
     def walk(self):
         yield self
@@ -75,6 +77,7 @@ class Variant:
     parameters: dict[str, Any]
     root: NodeDesc
     files: list[Path]  # the variant file and every included file
+    part_model: Part | None = None  # the part file read (None without `part:`)
 
     @property
     def node_count(self) -> int:
@@ -250,7 +253,7 @@ class _Loader:
         self.problems.extend(conv.problems)
         if params is None or children is None:
             return None
-        return NodeDesc(spec, str(name) if name is not None else "", params, type_mark, children)
+        return NodeDesc(spec, str(name) if name is not None else "", params, type_mark, children, params_src)
 
     def children_of(self, spec, type_name, type_mark, children_raw, child_raw, scope, file, stack):
         if spec.kind == "leaf":
@@ -419,16 +422,60 @@ def load_variant(path: str | Path, overrides: dict[str, Any] | None = None,
         if not p.is_file():
             loader.error(data.value_mark(key), f"{key} file not found: {raw} (looked for {p})")
         refs[key] = p
+    part = None
+    if refs["part"] is not None and refs["part"].is_file():
+        try:  # checked here too, so `validate` says what `run` would refuse
+            part = load_part(refs["part"])
+        except SpecError as exc:
+            loader.problems.extend(exc.problems)
     root = None
     if "tree" not in data:
         loader.error(data.mark, "variant file: missing key 'tree'")
     else:
         root = loader.node(data["tree"], data.value_mark("tree"), scope, path, (path,))
+    if root is not None:
+        for desc in root.walk():
+            if desc.spec.name == "for_each_hole":
+                _check_holes(loader, desc, part)
     if loader.problems or root is None:
         raise SpecError(loader.problems or [Problem(data.mark, "the tree could not be built")])
     _default_names(root)
     return Variant(path, variant_name, str(data.get("description") or ""), refs["part"], refs["cell"],
-                   scope.values, root, loader.files)
+                   scope.values, root, loader.files, part)
+
+
+def _check_holes(loader: _Loader, desc: NodeDesc, part: Part | None) -> None:
+    """for_each_hole's ``holes:`` names each hole once, ``overrides:`` only holes it screws, and
+    both only holes of the tree's part (when the tree has one)."""
+    src = desc.source if isinstance(desc.source, LDict) else LDict()
+    holes, overrides = desc.params.holes, desc.params.overrides
+    known = part.hole_ids if part is not None else None
+    part_name = part.name if part is not None else ""
+
+    def problem(hole: str) -> str | None:
+        if known is not None and hole not in known:
+            return (f"for_each_hole: part {part_name} has no hole {hole!r}" + did_you_mean(hole, known)
+                    + f" (its holes: {', '.join(known)})")
+        if holes is not None and hole not in holes:
+            return f"for_each_hole: overrides hole {hole!r}, which is not in holes: ({', '.join(holes)})"
+        return None
+
+    raw = src.get("holes")
+    seen: set[str] = set()
+    for i, hole in enumerate(holes or []):
+        at = raw.item_mark(i) if isinstance(raw, LList) else src.value_mark("holes")
+        if hole in seen:
+            loader.error(at, f"for_each_hole: hole {hole!r} listed twice (a hole is screwed once)")
+        elif known is not None and hole not in known:
+            loader.error(at, problem(hole) or "")
+        seen.add(hole)
+    raw_over = src.get("overrides")
+    for hole in overrides:
+        if (message := problem(hole)) is not None:
+            at = src.value_mark("overrides")
+            if isinstance(raw_over, LDict):
+                at = next((raw_over.key_mark(k) for k in raw_over if str(k) == hole), at)
+            loader.error(at, message)
 
 
 def build_node(desc: NodeDesc, ctx: Context) -> py_trees.behaviour.Behaviour:

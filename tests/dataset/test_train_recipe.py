@@ -9,7 +9,7 @@ from screwdrive.devices.sim.looks import look_names
 def test_train_looks_leave_the_held_out_ones_out():
     train = parse_looks("train")
     assert set(train) | set(HELD_OUT_LOOKS) == set(look_names())
-    assert not set(train) & set(HELD_OUT_LOOKS) and len(HELD_OUT_LOOKS) == 2
+    assert not set(train) & set(HELD_OUT_LOOKS) and len(HELD_OUT_LOOKS) >= 2
     assert parse_looks("all") == tuple(look_names())
     assert parse_looks("paper, room_light") == ("paper", "room_light")
     with pytest.raises(ValueError, match="unknown look"):

@@ -23,7 +23,7 @@ from screwdrive.devices.clock import VirtualClock
 from screwdrive.devices.sim.state import SimStateStore
 from screwdrive.devices.writer_lock import FileInUseError, lock_path_of
 from screwdrive.executive.cli.main import main
-from screwdrive.executive.journal import APPLICATION_ID, SCHEMA, Journal, JournalError
+from screwdrive.executive.journal import APPLICATION_ID, SCHEMA, SCHEMA_VERSION, Journal, JournalError
 from screwdrive.spec.errors import UserError
 
 RUN = ["run", "assembly_object_1", "--no-trace", "--json", "--quiet"]
@@ -232,7 +232,7 @@ def test_a_new_journal_is_marked(tmp_path):
     Journal(j, VirtualClock()).close()
     db = sqlite3.connect(j)
     assert (db.execute("PRAGMA application_id").fetchone()[0], db.execute("PRAGMA user_version").fetchone()[0]) \
-        == (APPLICATION_ID, 1)
+        == (APPLICATION_ID, SCHEMA_VERSION)
     db.close()
 
 

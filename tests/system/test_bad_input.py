@@ -70,6 +70,8 @@ CASES = {
                                             "expected a finite number, got nan"),
     "scenario_bad_name.yaml": ("scenario", "scenario_bad_name.yaml:1:7: scenario: name '../../escape' is not a "
                                            "usable name"),
+    "tree_part_two_holes.yaml": ("validate", "part_two_holes.yaml:6:3: part: 2 holes cannot be registered"),
+    "scenario_missing_part.yaml": ("scenario", "scenario_missing_part.yaml:2:7: scenario part file not found"),
 }
 # extra arguments a case needs (a flag value is the bad input, the file only declares the parameter)
 EXTRA_ARGS = {"tree_set_nan.yaml": ["--set", "drive_timeout_s=.nan"]}

@@ -19,7 +19,7 @@ the nearer reference is the twin's simplification.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -39,10 +39,15 @@ class PoseErrorField:
     scale: np.ndarray  # (6,) amplitude per output axis: 3 translations (m), 3 rotations (rad)
     # calibration references (point m, tool offset m in the flange): the flange at point - R @ offset
     refs: tuple[tuple[np.ndarray, np.ndarray], ...]
+    # The orientation the field's rotation input is measured from. A rotation vector jumps from
+    # +pi to -pi across half a turn, and a tool-down flange sits right there (a half turn about the
+    # base's x): measured from the arm's own working orientation, the input stays continuous over
+    # every pose the arm takes, as a real arm's kinematic error is.
+    R_ref: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     @classmethod
     def draw(cls, model: ArmAccuracy, rng: np.random.Generator,
-             refs: tuple[tuple[np.ndarray, np.ndarray], ...]) -> PoseErrorField:
+             refs: tuple[tuple[np.ndarray, np.ndarray], ...], R_ref: np.ndarray | None = None) -> PoseErrorField:
         k = _FEATURES
         omega_p = rng.normal(0.0, 1.0 / model.correlation_m.value, (6, k, 3))
         omega_r = rng.normal(0.0, 1.0 / model.correlation_rad.value, (6, k, 3))
@@ -51,7 +56,8 @@ class PoseErrorField:
         amp = math.sqrt(2.0 / k)
         scale = amp * np.r_[np.full(3, model.rms_mm.value / 1000.0), np.full(3, math.radians(model.rms_deg.value))]
         return cls(omega_p, omega_r, phase, scale,
-                   tuple((np.asarray(p, float).copy(), np.asarray(o, float).copy()) for p, o in refs))
+                   tuple((np.asarray(p, float).copy(), np.asarray(o, float).copy()) for p, o in refs),
+                   np.eye(3) if R_ref is None else np.asarray(R_ref, float).copy())
 
     def _raw(self, p: np.ndarray, r: np.ndarray) -> np.ndarray:
         arg = self.omega_p @ p + self.omega_r @ r + self.phase  # (6, K)
@@ -60,7 +66,7 @@ class PoseErrorField:
     def offset(self, T: np.ndarray) -> np.ndarray:
         """(dx, dy, dz m, rx, ry, rz rad) in the base frame at the commanded pose T."""
         R = T[:3, :3]
-        r = Rotation.from_matrix(R).as_rotvec()
+        r = Rotation.from_matrix(self.R_ref.T @ R).as_rotvec()
         p = T[:3, 3]
         if not self.refs:
             return self._raw(p, r)

@@ -87,7 +87,8 @@ class SimArm:
         refs = ((self._pose[:3, 3], np.zeros(3)),  # viewing: home holds the camera over the part
                 (compose(g.T_B_WS, g.T_WS_P)[:3, 3], g.T_F_TCP[:3, 3]))  # touching: the tip on the part
         self._field = None if acc is None else PoseErrorField.draw(
-            acc, np.random.default_rng(np.random.SeedSequence([g.calibration_seed, 0xACC])), refs)
+            acc, np.random.default_rng(np.random.SeedSequence([g.calibration_seed, 0xACC])), refs,
+            R_ref=self._pose[:3, :3])  # home: the tool-down orientation the arm works about
 
     def _check(self) -> None:
         if self.world.dropped(self.name, self.world.clock.now()):

@@ -63,8 +63,14 @@ def _list(jr: Journal) -> None:
         holes = jr.hole_statuses(c.id)
         ok = sum(1 for s in holes.values() if s == "ok")
         attempts = len(jr.attempts(c.id))
-        print(f"#{c.id:<4} {c.started_wall}  {c.variant:<20} seed {c.seed!s:<5} {c.status:<11} "
+        # UTC when recorded (schema 2); an older journal has only the local time of day it was started
+        print(f"#{c.id:<4} {c.started_utc or c.started_wall}  {c.variant:<20} seed {c.seed!s:<5} {c.status:<11} "
               f"holes ok {ok}/{len(holes) if holes else 0}, {attempts} attempts  {c.message}")
+        details = [f"cell {c.identity}"] if c.identity.known else []
+        if c.finished_utc:
+            details.append(f"finished {c.finished_utc}")
+        if details:
+            print("      " + ", ".join(details))
 
 
 def _what_was_not_read(path: str, damage: list[str], lost: list[str], done: str) -> str:

@@ -11,14 +11,20 @@ from pathlib import Path
 from screwdrive.executive.cli.args import positive_int
 from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
-from screwdrive.executive.cli.studies.common import INPUT_ERRORS, fail, resolve_tree
+from screwdrive.executive.cli.studies.common import (
+    INPUT_ERRORS,
+    add_executor_argument,
+    executor_problem,
+    fail,
+    resolve_tree,
+)
 
 
 def run(args: argparse.Namespace) -> int:
     from screwdrive.executive.studies import campaign
     from screwdrive.perception.part import FITS, ISO_273_CLEARANCE_MM
 
-    if e := resolve_tree(args):
+    if e := resolve_tree(args) or executor_problem(args):
         return fail(e)
     screws = [s.strip() for s in args.screws.split(",") if s.strip()]
     fits = [f.strip() for f in args.fits.split(",") if f.strip()]
@@ -28,13 +34,16 @@ def run(args: argparse.Namespace) -> int:
                     f"{', '.join(ISO_273_CLEARANCE_MM)}, fits {', '.join(FITS)}")
     try:
         part = campaign.load_part_for(args.tree, args.cell)
+        ran_on: dict = {}
         if args.from_campaign:
             cycles = json.loads((Path(args.from_campaign) / "cycles.json").read_text())
             cs = next(iter(cycles.values()))
         else:
             specs = [campaign.CycleSpec(args.tree, s, "default", args.cell) for s in
                      range(args.seed, args.seed + args.cycles)]
-            cs = campaign.run_cycles(specs, args.jobs, "capability", None if args.quiet else sys.stderr)
+            ran = campaign.cycle_run(specs, args.jobs, "capability", None if args.quiet else sys.stderr,
+                                     executor=args.executor)
+            cs, ran_on = ran.results, {k: v for k, v in ran.stats.as_dict().items() if k != "tasks"}
         from screwdrive.devices.sim.noise import load_noise_profile
 
         eng = load_noise_profile().screwdriver.engagement_mm.value
@@ -43,47 +52,30 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "capability.json").write_text(json.dumps({"tree": args.tree, "cycles": len(cs), "contacts": len(atts),
-                                                         "chamfer": args.chamfer, "rows": rows}, indent=1))
+                                                         "chamfer": args.chamfer, "rows": rows, **ran_on},
+                                                        indent=1))
         md = ["# Capability: predicted insertion success per screw size and ISO 273 fit", "",
               f"{len(atts)} true contacts from {len(cs)} cycles of `{args.tree}` (default pipeline), replayed "
               f"against each hole (eq. 25 with the chamfer, chamfer `{args.chamfer}`, tilt x {eng} mm engagement).",
+              "Each cell: success [95 % Clopper-Pearson interval], hole, allowance, margin = allowance − "
+              "99th-percentile misalignment (mm).",
               "", "| screw | " + " | ".join(fits) + " |", "|---|" + "---|" * len(fits)]
         for s in screws:
             cells = []
             for f in fits:
                 r = next(r for r in rows if r["screw"] == s and r["fit"] == f)
-                cells.append(f"{100 * r['success']:.1f} % (D_h {r['hole_mm']}, Δmax {r['allowance_mm']:.2f})")
+                lo, hi = r["success_ci95"]
+                cells.append(f"{100 * r['success']:.1f} % [{100 * lo:.1f}–{100 * hi:.1f}] (D_h {r['hole_mm']}, "
+                             f"Δmax {r['allowance_mm']:.2f}, margin {r['margin_p99_mm']:+.2f})")
             md.append(f"| {s} | " + " | ".join(cells) + " |")
         (out / "capability.md").write_text("\n".join(md) + "\n")
-        _capability_plot(rows, screws, fits, out / "capability.png")
-        print("\n".join(md[4:]))
+        from screwdrive.executive.studies.report import capability_plot
+
+        capability_plot(rows, screws, fits, out / "capability.png")
+        print("\n".join(md[3:]))
     except INPUT_ERRORS as exc:
         return fail(f"{type(exc).__name__}: {exc}")
     return Exit.OK
-
-
-def _capability_plot(rows, screws, fits, path: Path) -> None:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        import numpy as np
-    except ImportError:
-        return
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    w = 0.8 / len(fits)
-    for j, f in enumerate(fits):
-        v = [100 * next(r for r in rows if r["screw"] == s and r["fit"] == f)["success"] for s in screws]
-        ax.bar(np.arange(len(screws)) + j * w, v, w, label=f)
-    ax.set_xticks(np.arange(len(screws)) + w * (len(fits) - 1) / 2, screws)
-    ax.set_ylabel("predicted insertion success / %")
-    ax.set_ylim(0, 105)
-    ax.legend(title="ISO 273 fit", fontsize=8)
-    ax.set_title("Which screws can this cell drive? (twin, eq. 25 with chamfer)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -94,6 +86,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--cycles", type=positive_int, default=20)
     c.add_argument("--seed", type=seed_arg, default=0)
     c.add_argument("--jobs", type=positive_int, default=1)
+    add_executor_argument(c)
     c.add_argument("--cell", default=None)
     c.add_argument("--chamfer", choices=["scale", "part", "none"], default="scale",
                    help="chamfer diameter: the part file's scaled with the screw (default), as is, or none")

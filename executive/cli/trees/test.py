@@ -18,12 +18,14 @@ from typing import Any
 
 from screwdrive.executive.cli.args import positive_float, positive_int
 from screwdrive.executive.cli.exit import Exit
-from screwdrive.executive.testing.matrix import run_matrix, scenario_files, seed_label, table, write_junit
+from screwdrive.executive.cli.studies.common import add_executor_argument, executor_problem
+from screwdrive.executive.testing.matrix import matrix_run, scenario_files, seed_label, table, write_junit
 
 
 def run(args: argparse.Namespace) -> int:
     from screwdrive.devices.sim.scenario import load_scenario
     from screwdrive.executive.run.session import resolve_tree_path
+    from screwdrive.executive.studies.executors import ExecutorError
     from screwdrive.executive.testing.harness import parse_seeds
     from screwdrive.executive.tree.loader import load_variant, parse_override
     from screwdrive.spec.schema import SpecError
@@ -35,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
         files = scenario_files(args.scenarios)
         if args.jobs < 1:
             raise ValueError("--jobs must be >= 1")
+        if e := executor_problem(args):
+            raise ValueError(e)
     except ValueError as exc:
         print(f"screwdrive test: {exc}", file=err)
         return Exit.INVALID
@@ -50,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INVALID
     jobs = args.jobs
     print(f"screwdrive test {args.tree}: {len(files)} scenario(s) x {len(seeds)} seed(s) ({seed_label(seeds)}), "
-          f"{len(files) * len(seeds)} runs, {jobs} job(s)", file=err)
+          f"{len(files) * len(seeds)} runs, {jobs} job(s)" + _on(args.executor.label), file=err)
 
     def progress(done: int, total: int, c: dict) -> None:
         if not args.quiet:
@@ -59,14 +63,22 @@ def run(args: argparse.Namespace) -> int:
                   f"{c['time_s']:.1f} s ({c['wall_s']:.1f} s wall) {verdict}", file=err)
 
     t0 = time.perf_counter()
-    results = run_matrix(tree, files, seeds, jobs=jobs, overrides=overrides or None, cell=args.cell,
-                         max_time_s=args.max_time, progress=progress)
+    try:
+        ran = matrix_run(tree, files, seeds, jobs=jobs, overrides=overrides or None, cell=args.cell,
+                         max_time_s=args.max_time, progress=progress, executor=args.executor)
+    except ExecutorError as exc:  # a cluster that cannot be reached
+        print(f"screwdrive test: {exc}", file=err)
+        return Exit.INVALID
+    results, stats = ran.results, ran.stats
     wall = time.perf_counter() - t0
+    retried = f", {stats.retried} retried after a lost worker" if stats.retried else ""
+    retried += f", {stats.lost} lost" if stats.lost else ""
     n_bad = sum(1 for c in results if not c["passed"])
     scen_bad = len({c["scenario"] for c in results if not c["passed"]})
     scen_all = len({c["scenario"] for c in results})
     if args.json:
-        print(json.dumps({"tree": tree, "seeds": seeds, "wall_s": round(wall, 3), "runs": results}))
+        print(json.dumps({"tree": tree, "seeds": seeds, "wall_s": round(wall, 3), "executor": stats.executor,
+                          "retried": stats.retried, "lost": stats.lost, "runs": results}))
     else:
         print(table(results, seeds))
         bad: dict[str, dict[str, Any]] = {}
@@ -78,11 +90,16 @@ def run(args: argparse.Namespace) -> int:
             for name, c in bad.items():
                 print(f"  {name} seed {c['seed']}: " + "; ".join(c["reasons"]))
         print(f"{'FAILED' if n_bad else 'passed'}: {len(results) - n_bad} of {len(results)} runs passed, "
-              f"{scen_all - scen_bad} of {scen_all} scenarios on every seed ({wall:.1f} s wall, {jobs} job(s))")
+              f"{scen_all - scen_bad} of {scen_all} scenarios on every seed ({wall:.1f} s wall, {jobs} job(s)"
+              f"{_on(stats.executor)}{retried})")
     if args.junit:
         write_junit(args.junit, args.tree, results, wall)
         print(f"junit: {args.junit}", file=err)
     return Exit.FAILED if n_bad else Exit.OK
+
+
+def _on(label: str) -> str:
+    return "" if label == "local" else f" on {label}"
 
 
 def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -93,6 +110,7 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="seeds: N, N-M, or a comma-separated mix like 1-20,25 (default 0)")
     p.add_argument("--jobs", "-j", type=positive_int, default=1, metavar="K",
                    help="parallel runs (processes; default 1)")
+    add_executor_argument(p)
     p.add_argument("--junit", metavar="PATH", help="also write a JUnit XML report there (for CI)")
     p.add_argument("--cell", metavar="CELL", help="cell file (default: the tree's own, i.e. the twin)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a tree parameter (repeatable)")

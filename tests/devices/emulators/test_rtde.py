@@ -324,3 +324,17 @@ def test_protective_stop_refuses_moves_until_unlocked_and_the_script_is_sent_aga
             dash.disconnect()
             control.disconnect()
             receive.disconnect()
+
+
+def test_triggered_protective_stop_is_counted_and_persisted_like_any_twin_stop(twin):
+    """triggerProtectiveStop goes through the world's own stop record: the twin's statistics and
+    its state file see it, and it unlocks at once (its cause is gone when it is raised)."""
+    from screwdrive.devices.sim.state import snapshot
+
+    world = twin.arm.world
+    twin_protective_stop(twin.arm)()
+    t = world.clock.now()
+    assert world.stats.stop_times and abs(world.stats.stop_times[-1] - t) < 1.0
+    assert twin.arm.safety().protective_stop and world.any_stop(t)
+    saved = snapshot(twin)["world"]["collisions"]
+    assert saved and saved[-1]["clear_after_s"] == 0.0

@@ -9,6 +9,7 @@ from screwdrive.devices.sim.render import ArmRenderOptions, StationRenderOptions
 from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import load_part
 from screwdrive.trees import trees_root
+from tests.support.raycast import part_seen
 
 ARM_K = CameraIntrinsics.from_sensor(2448, 2048, 3.45, 12.0)
 ST_K = CameraIntrinsics(1360.0, 1360.0, 959.5, 539.5, 1920, 1080)
@@ -126,31 +127,6 @@ def test_station_truth_edge_and_mask(roll):
 # --- occlusion: the truth against ray casting, computed independently of the renderer -----------
 
 
-def _slab(T_C_X: np.ndarray, lo, hi, rays: np.ndarray) -> np.ndarray:
-    """Depth along each camera ray (Nx3, z = 1) of its entry into the box [lo, hi] of frame X; inf if missed."""
-    R, t = T_C_X[:3, :3], T_C_X[:3, 3]
-    o = -R.T @ t
-    d = rays @ R  # R^T d for each ray
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (np.asarray(lo)[None, :] - o[None, :]) / d
-        t2 = (np.asarray(hi)[None, :] - o[None, :]) / d
-    enter = np.nanmax(np.minimum(t1, t2), axis=1)
-    leave = np.nanmin(np.maximum(t1, t2), axis=1)
-    return np.where((enter <= leave) & (leave > 0), enter, np.inf)
-
-
-def _part_seen(K, T_C_P, T_C_G, p, uv: np.ndarray) -> np.ndarray:
-    """Whether the part (not the jaws, not the background) is the first surface hit at each pixel."""
-    pts = np.asarray(p.top_face.outline_mm, float) / 1000.0
-    lo = [pts[:, 0].min(), pts[:, 1].min(), -p.body.height_mm / 1000.0]
-    hi = [pts[:, 0].max(), pts[:, 1].max(), 0.0]
-    g = [hi[0] - lo[0] + 0.016, hi[1] - lo[1] + 0.016, 0.050]
-    rays = K.ray(uv)
-    tp = _slab(T_C_P, lo, hi, rays)
-    tg = _slab(T_C_G, [-g[0] / 2, -g[1] / 2, -g[2]], [g[0] / 2, g[1] / 2, 0.0], rays)
-    return np.isfinite(tp) & (tp < tg)
-
-
 @pytest.mark.parametrize("roll", [-2.0, 0.0, 2.5])
 def test_station_mask_and_edge_match_ray_casting_with_the_jaws_in_front(roll):
     """The jaw block holds the part's lowest 10 mm and sits below the camera: its top face is seen,
@@ -164,9 +140,9 @@ def test_station_mask_and_edge_match_ray_casting_with_the_jaws_in_front(roll):
     x0, y0, x1, y1 = r.truth.box
     rng = np.random.default_rng(3)
     uv = np.column_stack([rng.integers(x0 - 20, x1 + 20, 4000), rng.integers(y0 - 20, y1 + 40, 4000)]).astype(float)
-    seen = _part_seen(ST_K, T_C_P, T_C_G, p, uv)
+    seen = part_seen(ST_K, T_C_P, T_C_G, p, uv)
     # pixels whose four corners agree: away from any boundary, where the truth is not a matter of AA
-    corners = [_part_seen(ST_K, T_C_P, T_C_G, p, uv + o) for o in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))]
+    corners = [part_seen(ST_K, T_C_P, T_C_G, p, uv + o) for o in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))]
     clear = np.all([c == seen for c in corners], axis=0)
     assert clear.sum() > 3000 and seen[clear].sum() > 1000
     got = r.truth.mask[uv[:, 1].astype(int), uv[:, 0].astype(int)]
@@ -174,7 +150,7 @@ def test_station_mask_and_edge_match_ray_casting_with_the_jaws_in_front(roll):
     assert wrong == 0, f"{wrong} of {clear.sum()} pixels disagree with ray casting"
     # the part is seen down to where its front face enters the jaws (z = 0.07 in WS)
     cols = np.arange(x0 + 20, x1 - 20, 7).astype(float)
-    bottom = [max(v for v in range(y0, y1 + 30) if _part_seen(ST_K, T_C_P, T_C_G, p, np.array([[u, v]]))[0])
+    bottom = [max(v for v in range(y0, y1 + 30) if part_seen(ST_K, T_C_P, T_C_G, p, np.array([[u, v]]))[0])
               for u in cols]
     mask_bottom = [int(np.nonzero(r.truth.mask[:, int(u)])[0].max()) for u in cols]
     assert np.abs(np.array(bottom) - np.array(mask_bottom)).max() <= 1

@@ -54,7 +54,8 @@ def _with_func(parser, command: str, func):
     return parser
 
 
-@pytest.mark.parametrize("command", [c.__name__.rsplit(".", 1)[-1] for c in cli.COMMANDS])
+# every command the parser has (a module may add more than one: cli/trees/groot.py adds export and import)
+@pytest.mark.parametrize("command", list(cli.build_parser()._subparsers._group_actions[0].choices))
 def test_every_command_has_help(command: str, capsys) -> None:
     with pytest.raises(SystemExit) as stop:
         cli.main([command, "--help"])

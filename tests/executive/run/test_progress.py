@@ -92,3 +92,62 @@ def test_a_failure_names_the_phase_it_happened_in_not_the_next_one():
     lines = out.getvalue().splitlines()
     assert lines[1] == "[    0.10 s] FAILURE  Tighten [hole 3 (3 of 8)] — hole 3 NOK: TORQUE_LOW", lines
     assert lines[2].startswith("[    0.10 s] RUNNING  Approach [hole 4 (4 of 8)]"), lines
+
+
+class Tightens(py_trees.behaviour.Behaviour):
+    """A device leaf's words as DeviceJob writes them: a sub-state and its share done."""
+
+    WORDS = ("screwdriver: selecting (0%)", "screwdriver: selecting (60%)", "screwdriver: tightening (3%)",
+             "screwdriver: tightening (50%)", "screwdriver: tightening (97%)")
+
+    def __init__(self):
+        super().__init__("Tighten")
+        self.n = 0
+
+    def update(self) -> Status:
+        if self.n == len(self.WORDS):
+            return Status.SUCCESS
+        self.feedback_message = self.WORDS[self.n]
+        self.n += 1
+        return Status.RUNNING
+
+
+def test_a_running_leaf_gets_a_line_per_sub_state_without_its_share_done():
+    py_trees.blackboard.Blackboard.clear()
+    clock = VirtualClock()
+    out = io.StringIO()
+    runner = Runner(py_trees.trees.BehaviourTree(Tightens()), clock, rate_hz=10)
+    runner.subscribe(Progress(clock, out))
+    runner.run()
+    assert out.getvalue().splitlines() == [
+        "[    0.00 s] RUNNING  Tighten — screwdriver: selecting",  # not "(0%)": the share when it began
+        "[    0.20 s]          Tighten — screwdriver: tightening",  # the next sub-state, once
+    ]
+
+
+def test_safety_stops_and_clearances_get_lines_of_their_own():
+    from screwdrive.behaviours.results import SafetyEvent
+    from screwdrive.executive.run.observer import StatusObserver
+
+    py_trees.blackboard.Blackboard.clear()
+    clock = VirtualClock()
+    out = io.StringIO()
+    progress = Progress(clock, out)
+    tree = py_trees.trees.BehaviourTree(Steps("Hold", 100, Status.SUCCESS))
+    StatusObserver.attach(tree).subscribe(progress)
+    # tick n runs at (n - 1) * 0.1 s: a scanner stop seen in tick 2, cleared in tick 4, then an arm stop
+    story = {2: [SafetyEvent("base_scanner", 0.1, 2, message="field violated")],
+             4: [SafetyEvent("base_scanner", 0.1, 2, 0.1, 2, 0.3, "field violated")],
+             5: [SafetyEvent("base_scanner", 0.1, 2, 0.1, 2, 0.3, "field violated"),
+                 SafetyEvent("arm_protective_stop", 0.4, 5, message="protective stop")]}
+    for n in range(1, 7):
+        if n in story:
+            py_trees.blackboard.Blackboard.set(keys.SAFETY_EVENTS, story[n])
+        tree.tick()
+        clock.advance(0.1)
+    assert out.getvalue().splitlines() == [
+        "[    0.00 s] RUNNING  Hold — step 1",
+        "[    0.10 s] SAFETY STOP: base scanner at 0.10 s — field violated",
+        "[    0.30 s] SAFETY CLEARED: base scanner, cleared after 0.20 s",
+        "[    0.40 s] SAFETY STOP: arm protective stop at 0.40 s — protective stop",
+    ]

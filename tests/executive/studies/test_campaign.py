@@ -118,3 +118,12 @@ def test_small_campaign_two_jobs_writes_the_report(tmp_path):
     assert cli_main(["capability", TREE, "--from-campaign", str(out), "--out", str(tmp_path / "k")]) == 0
     cap = json.loads((tmp_path / "k" / "capability.json").read_text())
     assert len(cap["rows"]) == 15
+
+
+def test_without_out_the_campaign_goes_under_runs(tmp_path, monkeypatch, capsys):
+    """The issue's own command has no --out: the report lands beside the runs, and says where."""
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["campaign", TREE, "--cycles", "2", "--quiet"]) == 0
+    made = list((tmp_path / "runs").glob("campaign-assembly_object_1-*"))
+    assert len(made) == 1 and (made[0] / "report.md").is_file()
+    assert str(made[0].relative_to(tmp_path)) in capsys.readouterr().out

@@ -28,4 +28,4 @@ def test_the_worked_example_passes_under_plain_pytest(tmp_path):
                            "--rootdir", str(EXAMPLES), "--basetemp", str(tmp_path / "t")],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "3 passed" in proc.stdout
+    assert "4 passed" in proc.stdout

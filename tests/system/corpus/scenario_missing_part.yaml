@@ -1,0 +1,2 @@
+name: elsewhere
+part: support/no_such_part.yaml

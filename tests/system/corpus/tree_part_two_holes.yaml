@@ -1,0 +1,3 @@
+variant: x
+part: support/part_two_holes.yaml
+tree: {success: {}}
