@@ -19,9 +19,11 @@ from screwdrive.behaviours.frames import (
     flange_for,
     hole_target_from_image_mm,
     hole_target_from_plane,
+    normal_tilt_deg,
     part_in_ws,
     planar,
     pose_distance,
+    pre_corrected,
     tilt_and_yaw,
     turned_to_flange,
     ws_in_base_docked,
@@ -172,7 +174,9 @@ class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
     ``require_all_visible``) when a hole still to be screwed was not itself detected — a hole
     hidden by glare is re-imaged rather than guessed — or (default method only) when the
     residual exceeds ``max_rms_px``. Each target is turned about the tool axis by ``tool_turn``
-    (default ``view``: the flange keeps its imaging orientation). With a plane pose it also checks
+    (default ``view``: the flange keeps its imaging orientation), then moved back by the arm's own
+    error there when the cell has an accuracy map touched at that orientation
+    (``calibration.accuracy_map``, ``calibrate touchup``). With a plane pose it also checks
     the station's tilt against the registered plane (``/station/check``: the tilt refined by the
     registered yaw, and whether the two agree within ``station_check_deg``; a disagreement is
     reported, not a failure: the targets come from the arm's own view)."""
@@ -249,6 +253,11 @@ class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
             R_B_F = compose(T_B_C, invert(self.ctx.require_cell().calibration.T_F_C.T))[:3, :3]
             T_F_TCP = self.ctx.require_cell().calibration.T_F_TCP.T
             targets = {h: turned_to_flange(T, R_B_F, T_F_TCP) for h, T in targets.items()}
+        # the arm's own error where it screws, touched at that orientation (`calibrate touchup`);
+        # touched at another orientation it says nothing about this one
+        acc = self.ctx.require_cell().calibration.accuracy_map
+        if acc is not None and acc.tool_turn == self.params.tool_turn:
+            targets = {h: pre_corrected(T, acc.error_m(T[:3, 3])) for h, T in targets.items()}
         self.bb.set(keys.HOLE_TARGETS, targets)
         check = None
         if reg.plane_pose is not None and self.bb.exists(keys.STATION_POSE):
@@ -272,14 +281,15 @@ class RegisterHoles(DeviceJob["RegisterHoles.Params"]):
         if cell.geometry is not None:  # where the base says it docked, in the plane
             T_B_WS = ws_in_base_docked(T_B_WS, cell.geometry.T_M_B.T, planar(*cell.markers[cal.marker].dock_pose),
                                        cell.base.pose())
-        roll_a, pitch_a, yaw = tilt_and_yaw(compose(invert(T_B_WS), T_B_C, T_C_P))
-        yaw -= tilt_and_yaw(cal.T_WS_P_nominal(self.ctx.require_part()))[2]
+        roll_a, pitch_a, yaw_ws = tilt_and_yaw(compose(invert(T_B_WS), T_B_C, T_C_P))
+        yaw = yaw_ws - tilt_and_yaw(cal.T_WS_P_nominal(self.ctx.require_part()))[2]
         k = {spec.measures: spec.yaw_coupling for spec in cal.stations.values()}
         refined = (station.roll_deg + k.get("roll", 0.0) * yaw, station.pitch_deg + k.get("pitch", 0.0) * yaw)
         dis = (refined[0] - roll_a, refined[1] - pitch_a)
         bound = self.params.station_check_deg
         return StationCheck((station.roll_deg, station.pitch_deg), refined, (roll_a, pitch_a), yaw, dis, bound,
-                            bool(abs(dis[0]) <= bound and abs(dis[1]) <= bound))
+                            bool(abs(dis[0]) <= bound and abs(dis[1]) <= bound),
+                            normal_tilt_deg(*refined, yaw_ws))
 
     @staticmethod
     def _paper_depth(T_C_P_prior: np.ndarray, hole) -> float:

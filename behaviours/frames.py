@@ -72,6 +72,27 @@ def turned_to_flange(T_B_TCP: np.ndarray, R_B_F: np.ndarray, T_F_TCP: np.ndarray
     return compose(T_B_TCP, make_pose(Rotation.from_rotvec([0.0, 0.0, theta]), (0.0, 0.0, 0.0)))
 
 
+def pre_corrected(T_B_TCP: np.ndarray, error_m: np.ndarray) -> np.ndarray:
+    """The target to command so that a tip the arm displaces by ``error_m`` there (its local
+    accuracy map, ``calibrate touchup``) lands on ``T_B_TCP``: moved back by that error."""
+    out = np.asarray(T_B_TCP, float).copy()
+    out[:3, 3] -= np.asarray(error_m, float)
+    return out
+
+
+def normal_tilt_deg(roll_deg: float, pitch_deg: float, yaw_deg: float) -> tuple[float, float]:
+    """A part's (roll, pitch) in ``part_in_ws``'s convention, at ``yaw_deg``, as the angles its top
+    plane's normal makes with the WS axes (the paper's eqs. 15-16, the reference's convention:
+    roll = angle to y - 90, pitch = 90 - angle to x). The two differ by about yaw x the other
+    tilt (0.1 deg at 2 deg of yaw and 3 deg of tilt): a yawed part's edge slopes are its own
+    roll and pitch, its normal leans along WS axes that are turned against them."""
+    from screwdrive.perception.metrics import normal_angles
+
+    n = Rotation.from_euler("xyz", [roll_deg, pitch_deg, yaw_deg], degrees=True).apply([0.0, 0.0, 1.0])
+    tx, ty = normal_angles(n)
+    return ty - 90.0, 90.0 - tx
+
+
 def planar(x: float, y: float, yaw_deg: float) -> np.ndarray:
     """A platform pose on the floor: x, y (m) and yaw (deg)."""
     return make_pose(Rotation.from_euler("z", yaw_deg, degrees=True), (x, y, 0.0))

@@ -28,7 +28,9 @@ class StationCheck:
     yaw the arm registered (``yaw_deg``, in WS); ``arm_deg`` the registered plane's roll and pitch
     in WS through the taught base-to-workstation pose, corrected for the docking offset the base
     reports (planar: a floor's slope under the platform is in it). ``ok``: they agree within
-    ``bound_deg`` on both axes."""
+    ``bound_deg`` on both axes. ``refined_ws_deg``: ``refined_deg`` at the registered yaw as the
+    part's normal makes it with the WS axes (eqs. 15-16, the convention a plane measured from three
+    points has; ``frames.normal_tilt_deg``)."""
 
     station_deg: tuple[float, float]
     refined_deg: tuple[float, float]
@@ -37,6 +39,7 @@ class StationCheck:
     disagreement_deg: tuple[float, float]
     bound_deg: float
     ok: bool
+    refined_ws_deg: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

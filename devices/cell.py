@@ -95,6 +95,37 @@ class StationCameraSpec:
         return look_at(self.eye, self.target)
 
 
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class AccuracyMapSpec:
+    """The arm's local accuracy at the screwing orientation (``screwdrive calibrate touchup``): the
+    tip lands at p + e(p) when commanded to p, e(p) = offset + gradient (p - origin), arm base
+    frame. Near the touched box only (``margin_m`` beyond it the map holds its edge value)."""
+
+    origin_m: Vec3
+    offset_mm: Vec3
+    gradient: tuple[Vec3, Vec3, Vec3]  # mm per mm, row i: d e_i / d p
+    lo_m: Vec3
+    hi_m: Vec3
+    tool_turn: Literal["view", "part"] = "view"  # the orientation it was touched at
+    margin_m: Annotated[float, Range(ge=0.0, le=0.2)] = 0.02
+    n: Annotated[int, Range(ge=0)] = 0  # touches it was fitted from (for the record)
+    rms_mm: Annotated[float, Range(ge=0.0)] = 0.0
+
+    def spec_check(self) -> list[Invalid]:
+        """The touched box must be a box: a reversed corner would clip every target to nonsense."""
+        bad = [k for k, (a, b) in enumerate(zip(self.lo_m, self.hi_m, strict=True)) if a > b]
+        return [("hi_m", f"hi_m ({list(self.hi_m)}) must be >= lo_m ({list(self.lo_m)}) on every axis "
+                         f"(axis {', '.join('xyz'[k] for k in bad)})")] if bad else []
+
+    def error_m(self, p_m: np.ndarray) -> np.ndarray:
+        lo, hi = np.asarray(self.lo_m) - self.margin_m, np.asarray(self.hi_m) + self.margin_m
+        q = np.clip(np.asarray(p_m, float), lo, hi) - np.asarray(self.origin_m)
+        return np.asarray(self.offset_mm) / 1000.0 + np.asarray(self.gradient, float) @ q
+
+
 @dataclass(frozen=True)
 class Calibration:
     """The nominal (calibrated) values behaviours use; the twin's truth differs by the residuals."""
@@ -109,6 +140,7 @@ class Calibration:
     gripper: PoseSpec  # top centre of the gripper jaws in WS
     camera_standoff_m: Positive = 0.25  # arm camera to the screwing surface when imaging
     approach_clearance_m: Positive = 0.02  # TCP above a hole before the final approach
+    accuracy_map: AccuracyMapSpec | None = None  # `calibrate touchup`: corrects each screw target
 
     def T_WS_P_nominal(self, part: Part) -> np.ndarray:
         """Nominal part origin (top-face centre) in WS: the seat raised by the part's height."""

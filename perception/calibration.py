@@ -188,3 +188,77 @@ def calibrate_camera_tcp_joint(p_cam: np.ndarray, T_B_F_view: np.ndarray, T_B_F_
     return JointCalibration(_pose(sol.x[:6]), sol.x[6:9].copy(), res,
                             float(np.sqrt(np.mean(np.sum(res[keep] ** 2, axis=1)))),
                             sv, cond, sd[6:9], sd[3:6], bool(sol.success))
+
+
+# --- the local accuracy map (touches at the screwing orientation over the part's extent) ---------
+
+#: Touch points closer together than this along a direction leave the map's gradient along it
+#: unfitted (the correction is then constant that way): 10 mm of spread against ~0.05 mm touch
+#: scatter would put a gradient of ~0.005 mm/mm on noise.
+MIN_SPREAD_M = 0.01
+#: Points beyond the fitted parameters the fit needs to check its residuals.
+SPARE_POINTS = 2
+
+
+@dataclass(frozen=True)
+class LocalAccuracyMap:
+    """The tip's displacement e(p) = offset + gradient (p - origin) the arm makes when commanded to
+    put it at p (arm base frame, metres), fitted from touches; and how well the touches fixed it."""
+
+    origin_m: np.ndarray  # (3,) the touches' centroid
+    offset_m: np.ndarray  # (3,) e at the origin
+    gradient: np.ndarray  # (3, 3) d e / d p (m per m); zero along a direction the touches did not span
+    lo_m: np.ndarray  # (3,) the touched box (base axes): the map is trusted near it only
+    hi_m: np.ndarray
+    directions: int  # how many directions the touches spanned (2: a plane, 3: a volume)
+    residuals_m: np.ndarray  # (N, 3) measured minus fitted e per touch
+    rms_m: float
+    sigma_m: float  # 1-sigma of the fitted e at the worst-determined touch (noise x leverage)
+    condition: float  # of the scaled design matrix
+
+    def error_m(self, p_m: np.ndarray) -> np.ndarray:
+        return self.offset_m + self.gradient @ (np.asarray(p_m, float) - self.origin_m)
+
+
+def fit_local_accuracy(points_m: np.ndarray, errors_m: np.ndarray,
+                       min_spread_m: float = MIN_SPREAD_M) -> LocalAccuracyMap:
+    """Least squares of e = offset + G (p - origin) over the touched points (``numpy.linalg.lstsq``).
+
+    ``errors_m`` is, per touch, where the camera saw the point minus where the controller's pose
+    puts the tip (the same point, touched): the arm's error there, after the calibrations. The
+    gradient is fitted only along the directions the points span by ``min_spread_m`` (1-sigma);
+    fewer than two such directions, or too few points to check the residuals, is refused
+    (ValueError): the map would extrapolate a guess over the part."""
+    P = np.asarray(points_m, float).reshape(-1, 3)
+    E = np.asarray(errors_m, float).reshape(-1, 3)
+    if len(P) != len(E):
+        raise ValueError("the accuracy map needs one error per touched point")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(E))):
+        raise ValueError("the accuracy map's touches hold a non-finite number")
+    if len(P) < 3 + SPARE_POINTS:
+        raise ValueError(f"the accuracy map needs at least {3 + SPARE_POINTS} touches (a plane's offset and "
+                         f"gradient, and {SPARE_POINTS} to check them); got {len(P)}")
+    origin = P.mean(axis=0)
+    Q = P - origin
+    _, s, Vt = np.linalg.svd(Q, full_matrices=False)
+    spread = s / np.sqrt(len(P))
+    k = int(np.sum(spread >= min_spread_m))
+    if k < 2:
+        raise ValueError(f"the touches span {k} direction(s) by {min_spread_m * 1000:g} mm (1-sigma spreads "
+                         + ", ".join(f"{v * 1000:.1f}" for v in spread) + " mm): spread them over the part's "
+                         "extent in two directions, not along a line")
+    if len(P) < 1 + k + SPARE_POINTS:
+        raise ValueError(f"the accuracy map over {k} directions needs at least {1 + k + SPARE_POINTS} touches; "
+                         f"got {len(P)}")
+    W = Vt[:k].T / spread[:k]  # (3, k): position to unit-spread coordinates
+    X = np.c_[np.ones(len(P)), Q @ W]
+    C, *_ = np.linalg.lstsq(X, E, rcond=None)
+    sv = np.linalg.svd(X, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    res = E - X @ C
+    dof = len(P) - (1 + k)
+    sigma = float(np.sqrt(np.sum(res ** 2) / (3 * dof)))
+    lev = np.einsum("ij,jk,ik->i", X, np.linalg.pinv(X.T @ X), X)
+    return LocalAccuracyMap(origin, C[0].copy(), C[1:].T @ W.T, P.min(axis=0), P.max(axis=0), k, res,
+                            float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))),
+                            sigma * float(np.sqrt(lev.max())), cond)

@@ -14,10 +14,16 @@ label="part", intrinsics=None, view=None, limits=None, expected_label=None) -> S
   No gates, as published: it is ``ok`` whenever it found a line (``advisory``: what the gates say).
 - ``default`` with a ``view``: the edge is searched only in the band where the camera model puts
   the near top edge (``screwdrive.perception.evidence.edges.band_edges``: colour gradient of either
-  polarity, lowest strong peak, sub-pixel), then RANSAC and a least-squares refit; the height from
-  the fitted line at the middle of the part's columns. Without a detector the band is the ROI (no
-  segmentation). Then the gates of ``screwdrive.perception.evidence.gates``: ``ok`` only when all
-  pass, else ``suspect`` with the reasons; ``failed`` when there is no number at all.
+  polarity, lowest strong peak, sub-pixel), then RANSAC and a least-squares refit. When a straight
+  edge runs lower in the band than that line (``lowest_band_line``: a faint part edge under a
+  stronger edge of something behind it), the search starts from it instead. The line is then
+  refined by a blurred step fitted to every pixel of a strip about it
+  (``screwdrive.perception.evidence.edge_fit``: levels per column and channel, clipped pixels left
+  out, the slope's standard error from block-averaged column offsets), and the columns whose own
+  step lies on the line are its support. The height from the line at the middle of the part's
+  columns. Without a detector the band is the ROI (no segmentation). Then the gates of
+  ``screwdrive.perception.evidence.gates``: ``ok`` only when all pass, else ``suspect`` with the
+  reasons; ``failed`` when there is no number at all.
 - ``default`` without a ``view`` (an image from no known camera): per column a smoothed gradient
   searched only inside the mask's vertical extent, the lowest strong edge above the mask bottom,
   sub-pixel, RANSAC; the gates that need no camera model still apply.
@@ -41,7 +47,8 @@ import cv2
 import numpy as np
 
 from screwdrive.perception.detector import Detection
-from screwdrive.perception.evidence.edges import band_edges
+from screwdrive.perception.evidence.edge_fit import fit_step_edge
+from screwdrive.perception.evidence.edges import BandLine, band_edges, lowest_band_line
 from screwdrive.perception.evidence.gates import StationLimits, box_measures, check_estimate
 from screwdrive.perception.evidence.view import ExpectedView
 from screwdrive.perception.geometry import CameraIntrinsics, undistort_pixels
@@ -67,6 +74,11 @@ class StationSettings:
     band_sigma_u: float = 3.0  # band edges: smoothing along the edge (noise) ...
     band_sigma_v: float = 0.5  # ... and across it (little: a clipped face's plateau would bias the peak)
     band_k_noise: float = 3.5  # band edges: a peak must exceed this many times the band's noise
+    edge_fit: bool = True  # default with a camera model: refine the line by a step fitted to the strip
+    edge_fit_half_px: int = 5  # the strip's half height about the first line
+    edge_fit_margin_px: float = 4.0  # columns left out at each end of the sure width
+    line_k_noise: float = 3.0  # a straight edge across the band must exceed this many times its noise
+    lower_edge_px: float = 2.0  # a straight edge this far below the column peaks' line replaces it
 
 
 @dataclass
@@ -282,6 +294,26 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
             if np.isfinite(noise) and noise > 0:
                 measures["snr"] = med / noise
     measures.update(_fit_measures(pts, inl, m, c, s.band_sigma_u if method == "default" else 0.5))
+    if method == "default" and view is not None and s.edge_fit:
+        first = (m, c)
+        lowest = lowest_band_line(bgr, view, s.band_sigma_u, s.line_k_noise, sigma_y=s.band_sigma_v)
+        if lowest is not None and intrinsics is not None and any(intrinsics.dist):
+            ends = np.array([[u, lowest.m * u + lowest.c] for u in view.sure_u])
+            (ua, va), (ub, vb) = undistort_pixels(ends, intrinsics)
+            lowest = BandLine((vb - va) / (ub - ua), va - (vb - va) / (ub - ua) * ua, lowest.score, lowest.noise)
+        if lowest is not None and (lowest.m * xc + lowest.c) - (m * xc + c) > s.lower_edge_px:
+            # a straight edge runs below the one the column peaks chose: the part's silhouette is
+            # the lowest edge, so what they chose lies behind the part
+            first = (lowest.m, lowest.c)
+        fit = fit_step_edge(bgr, first, (view.sure_u[0] + s.edge_fit_margin_px, view.sure_u[1] - s.edge_fit_margin_px),
+                            s.edge_fit_half_px, intrinsics)
+        if fit is None:
+            est.edge_points, est.inliers = pts, inl
+            return fail("no straight step fits the image around the edge points")
+        m, c = fit.m, fit.c
+        y_mean = m * xc + c
+        measures.update({"coverage": fit.support * fit.columns / searched, "inlier_ratio": fit.support,
+                         "rms_px": fit.offset_rms_px, "tilt_sigma_deg": fit.slope_sigma_deg})
     theta = float(np.degrees(np.arctan(m)))
     est.timings_ms["edges_fit"] = (time.perf_counter() - t1) * 1000.0
     est.line = (m, c)

@@ -139,3 +139,39 @@ def joint_observations(world: SimWorld, plan: list, seed: int = 0, standoff_m: f
         rows.append(np.r_[p_c * 1000.0, *[np.r_[T[:3, 3] * 1000.0, Rotation.from_matrix(T[:3, :3]).as_rotvec()]
                                           for T in reported]])
     return np.array(rows)
+
+
+def touchup_observations(world: SimWorld, points_WS: np.ndarray, seed: int = 0,
+                         touch_sigma_mm: float = TOUCH_SIGMA_MM) -> np.ndarray:
+    """The touch-up on a seated reference part: for each point (WS, m; e.g. its hole centres, each
+    touched several times), the arm camera views it from the cycle's view pose (home) and the tip
+    touches it keeping that orientation (the screwing orientation ``view``). Rows as
+    ``joint_observations``. Unlike the calibration's touches these are taken where the cycle
+    screws, so the arm's pose-dependent accuracy (devices/sim/devices/accuracy.py) is applied: the
+    operator jogs until the TRUE tip is on the point, and the controller reports the pose its
+    kinematic model believes. The camera and touch errors are the calibration's."""
+    from screwdrive.devices.sim.devices.arm import SimArm, ur5e_fk
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x70C]))
+    g = world.geometry
+    sig_rep = world.profile.arm.repeatability_mm.scale / 1000.0
+    field = SimArm(world).accuracy_field
+    attain = (lambda T: T) if field is None else field.apply
+    report = (lambda T: T) if field is None else field.remove
+    T_home = ur5e_fk(g.home_q)
+    t_tcp = world.T_F_TCP[:3, 3]
+    rows = []
+    for p_WS in np.asarray(points_WS, float).reshape(-1, 3):
+        p_B = g.T_B_WS[:3, :3] @ p_WS + g.T_B_WS[:3, 3]
+        T_view = compose(attain(T_home), make_pose(None, rng.normal(0, sig_rep, 3)))
+        p_c = (invert(compose(T_view, world.T_F_C)) @ np.append(p_B, 1.0))[:3]
+        p_c = p_c + rng.normal(0, 1, 3) * np.array(CAMERA_POINT_SIGMA_MM) / 1000
+        goal = p_B + g.T_B_WS[:3, :3] @ np.r_[rng.normal(0, touch_sigma_mm / 1000, 2), 0.0]
+        T_cmd = make_pose(T_home[:3, :3], goal - T_home[:3, :3] @ t_tcp)
+        for _ in range(4):  # jogged (translations only) until the true tip is on the point
+            T_cmd[:3, 3] += goal - compose(attain(T_cmd), make_pose(None, t_tcp))[:3, 3]
+        T_touch = compose(attain(T_cmd), make_pose(None, rng.normal(0, sig_rep, 3)))
+        reported = [compose(report(T), make_pose(None, rng.normal(0, sig_rep, 3))) for T in (T_view, T_touch)]
+        rows.append(np.r_[p_c * 1000.0, *[np.r_[T[:3, 3] * 1000.0, Rotation.from_matrix(T[:3, :3]).as_rotvec()]
+                                          for T in reported]])
+    return np.array(rows)

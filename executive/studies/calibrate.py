@@ -15,6 +15,11 @@ Sample files (CSV with a header):
   translation together removes eq. 12's gauge; per-point residuals over ``MAX_RESIDUAL_MM`` and
   an ill-conditioned Jacobian are reported with what to re-do, and the cell is then not written.
 
+- touchup (``JOINT_HEADER`` too, after tcp): a seated reference part's holes viewed from the
+  cycle's view pose and touched keeping that orientation; the camera-seen point minus the touched
+  tip, through the cell's calibration, is the arm's local error, fitted affine over the part
+  (``perception.calibration.fit_local_accuracy``) -> ``calibration.accuracy_map``.
+
 ``simulate_*`` make such files on the twin by running the procedure (devices/sim/calibration_procedure).
 Writing a cell that runs on the twin also pins the twin's truth (``geometry.twin_truth``), so the
 calibrated nominal values are what changes, not the truth they were calibrated against.
@@ -48,6 +53,17 @@ MAX_RESIDUAL_MM = 0.2
 
 class CalibrationInputError(UserError, ValueError):
     pass
+
+
+def _joint_samples(rows) -> np.ndarray:
+    """The joint procedure's CSV rows as numbers, every one finite."""
+    try:
+        A = np.array([[float(r[h]) for h in JOINT_HEADER] for r in rows])
+    except (ValueError, TypeError) as exc:
+        raise CalibrationInputError(f"bad number in the samples: {exc}") from exc
+    if not np.all(np.isfinite(A)):
+        raise CalibrationInputError("the samples hold a non-finite number")
+    return A
 
 
 def _twin(cell: str | None, seed: int = 0) -> tuple[Path, CellFile, Cell, SimWorld]:
@@ -107,6 +123,75 @@ def simulate_tcp(cell: str | None, out: Path, n: int = 25, seed: int = 0) -> int
     rows = joint_observations(world, touch_plan(max(n, 4)), seed=seed)
     write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
     return len(rows)
+
+
+def touchup_points(cf: CellFile, part, n: int) -> tuple[list[str], np.ndarray]:
+    """The touch-up's plan: the seated reference part's hole centres (WS, m), in turn, ``n`` touches
+    in all (each hole re-imaged and re-touched on every round): the holes span the extent the
+    screwing needs, at its height, and a tip centres itself in a chamfered hole."""
+    T_WS_P = cf.calibration.T_WS_P_nominal(part)
+    ids = [part.hole_ids[i % len(part.hole_ids)] for i in range(n)]
+    pts = np.array([T_WS_P[:3, :3] @ part.hole(h).position_m + T_WS_P[:3, 3] for h in ids])
+    return ids, pts
+
+
+def simulate_touchup(cell: str | None, out: Path, n: int = 24, seed: int = 0) -> int:
+    """The touch-up on the twin (devices/sim/calibration_procedure.touchup_observations)."""
+    from screwdrive.devices.sim.calibration_procedure import touchup_observations
+    from screwdrive.executive.studies.cell_edit import write_atomic
+
+    _, cf, c, world = _twin(cell)
+    _, pts = touchup_points(cf, c.part, n)
+    rows = touchup_observations(world, pts, seed=seed)
+    write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
+    return len(rows)
+
+
+#: A touch-up point whose residual from the fitted map exceeds this is re-done (about four times
+#: the twin's per-touch scatter: the camera's depth 0.04 mm, the centring 0.02 mm, repeatability).
+TOUCHUP_MAX_RESIDUAL_MM = 0.15
+
+
+def fit_touchup(rows: list[dict], cell_path: str | None = None,
+                max_residual_mm: float = TOUCHUP_MAX_RESIDUAL_MM) -> dict:
+    """The local accuracy map from touch-up rows (``JOINT_HEADER``), through the cell's calibrated
+    camera and tip: per touch, the point the camera saw minus the tip the controller's pose puts on
+    it, fitted affine in the tip's position (``perception.calibration.fit_local_accuracy``)."""
+    from screwdrive.devices.cell import default_cell_path, read_cell_file
+    from screwdrive.perception.calibration import fit_local_accuracy
+
+    A = _joint_samples(rows)
+    cf = read_cell_file(Path(cell_path) if cell_path else default_cell_path())
+    F_H_C, t_tcp = cf.calibration.T_F_C.T, cf.calibration.T_F_TCP.T[:3, 3]
+    seen, tip = [], []
+    for r in A:
+        Tv, Tt = _ur_pose(r[3:9]), _ur_pose(r[9:15])
+        seen.append((Tv @ F_H_C @ np.append(r[:3] / 1000.0, 1.0))[:3])
+        tip.append(Tt[:3, :3] @ t_tcp + Tt[:3, 3])
+    P, E = np.array(tip), np.array(seen) - np.array(tip)
+    try:
+        m = fit_local_accuracy(P, E)
+    except ValueError as exc:
+        raise CalibrationInputError(f"touch-up refused: {exc}") from exc
+    res_mm = np.linalg.norm(m.residuals_m, axis=1) * 1000
+    redo = [int(i) for i in np.flatnonzero(res_mm > max_residual_mm)]
+    warnings = [f"touch {i + 1} (CSV line {i + 2}): residual {res_mm[i]:.3f} mm > {max_residual_mm:g} mm: re-seat the "
+                "tip in the hole (bit seated, no contact force), re-image it, replace the row and fit again"
+                for i in redo]
+    if m.directions < 3:
+        note = "the touches lie in a plane: the map holds along its normal (screw at the touched height)"
+    else:
+        note = "the touches span a volume"
+    return {"map": m, "n": len(A), "residuals_mm": res_mm, "redo": redo, "warnings": warnings, "note": note,
+            "max_residual_mm": max_residual_mm, "errors_mm": np.linalg.norm(E, axis=1) * 1000}
+
+
+def accuracy_spec(m, n: int) -> dict:
+    """A fitted LocalAccuracyMap as the cell file's ``calibration.accuracy_map``."""
+    r = lambda v, d=7: [round(float(x), d) for x in v]  # noqa: E731
+    return {"origin_m": r(m.origin_m), "offset_mm": r(m.offset_m * 1000, 5),
+            "gradient": [r(row, 6) for row in m.gradient], "lo_m": r(m.lo_m), "hi_m": r(m.hi_m),
+            "tool_turn": "view", "n": int(n), "rms_mm": round(m.rms_m * 1000, 5)}
 
 
 def tcp_header(path: Path) -> list[str]:
@@ -206,12 +291,7 @@ def fit_tcp_joint(rows: list[dict], cell_path: str | None = None,
     from screwdrive.devices.cell import default_cell_path, read_cell_file
     from screwdrive.perception.calibration import CONDITION_WARN, calibrate_camera_tcp_joint
 
-    try:
-        A = np.array([[float(r[h]) for h in JOINT_HEADER] for r in rows])
-    except (ValueError, TypeError) as exc:
-        raise CalibrationInputError(f"bad number in the samples: {exc}") from exc
-    if not np.all(np.isfinite(A)):
-        raise CalibrationInputError("the samples hold a non-finite number")
+    A = _joint_samples(rows)
     if len(A) < 4:
         raise CalibrationInputError("the joint fit needs at least four points (nine unknowns)")
     cf = read_cell_file(Path(cell_path) if cell_path else default_cell_path())
@@ -246,7 +326,8 @@ def pose_spec(T: np.ndarray) -> dict:
     return {"xyz": [round(float(v), 7) for v in T[:3, 3]], "rpy_deg": [round(float(v), 5) for v in rpy]}
 
 
-def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict | None = None) -> Path:
+def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict | None = None,
+               accuracy: dict | None = None) -> Path:
     """Write ``src`` (the default cell when None) with the calibration results to ``dst``.
 
     The source's text is edited, not re-dumped (``cell_edit``): its comments and layout are kept,
@@ -277,6 +358,8 @@ def write_cell(src: str | None, dst: Path, angle: dict | None = None, tcp: dict 
     if tcp:
         edits[("calibration", "T_F_C")] = pose_spec(tcp["F_H_C"])
         edits[("calibration", "T_F_TCP")] = pose_spec(tcp["F_H_TCP"])
+    if accuracy:
+        edits[("calibration", "accuracy_map")] = accuracy_spec(accuracy["map"], accuracy["n"])
     out = edit_values(text, edits, where=str(sp))
     write_atomic(dst, out, check=read_cell_file)
     return dst

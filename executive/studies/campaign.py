@@ -186,7 +186,11 @@ def measure_cycle(spec: CycleSpec) -> dict:
     out["tilt_true"] = [roll_t, pitch_t]
     out["tilt_est"] = None if pose is None else [float(pose.roll_deg), float(pose.pitch_deg)]
     check = holder.get(keys.STATION_CHECK)  # the station tilt refined by the registered yaw, and its self-check
-    out["tilt_refined"] = None if check is None else [float(v) for v in check.refined_deg]
+    # refined in the reference's convention (the normal's angles to the WS axes, eqs. 15-16)
+    refined = None if check is None else (check.refined_ws_deg or check.refined_deg)
+    out["tilt_refined"] = None if refined is None else [float(v) for v in refined]
+    out["tilt_refined_part"] = None if check is None else [float(v) for v in check.refined_deg]
+    out["yaw_registered"] = None if check is None else float(check.yaw_deg)
     out["tilt_arm"] = None if check is None else [float(v) for v in check.arm_deg]
     out["station_check_ok"] = None if check is None else bool(check.ok)
     # Table 3: attained tips in the local frame

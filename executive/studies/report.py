@@ -113,7 +113,8 @@ def markdown(rep: dict) -> str:
     L += ["", "True: against the twin's true plane. As measured: against the plane the simulated OptoTrak "
           "measures (noisy markers, eqs. 13-16), as the paper's Table 2 is; this is what compares with the paper. "
           "Refined: the station's tilt with each camera's yaw coupling (`calibrate angle`) removed at the yaw the "
-          "arm registered, after the holes are registered (`/station/check`)."]
+          "arm registered, after the holes are registered (`/station/check`), and expressed at that yaw as the "
+          "part's normal makes it with the WS axes (eqs. 15-16, the reference's convention)."]
     if rep.get("station_check_failed") is not None:
         L += ["", f"Station self-check (station tilt against the registered plane): {rep['station_check_failed']} "
               f"of {rep['cycles']} cycles disagreed beyond the bound."]

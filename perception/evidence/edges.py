@@ -49,28 +49,48 @@ def _gradient(image: np.ndarray, x0: int, x1: int, y0: int, y1: int, sigma: floa
     return np.sqrt(g2)  # row i sits between image rows y0 + i and y0 + i + 1
 
 
-def band_edges(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0, rel: float = 0.3,
-               k_noise: float = 6.0, side_margin_px: int = 4, sigma_y: float | None = None) -> BandEdges:
-    """The near top edge's points in ``image`` (BGR or grey) inside ``view``'s band."""
+@dataclass(frozen=True)
+class _Band:
+    """The band's gradient: columns, the rows it allows at each, the gradient over its bounding
+    rows (row i between image rows y0 + i and y0 + i + 1) and which of those cells are in it."""
+
+    cols: np.ndarray
+    ok: np.ndarray  # columns where the camera model puts the band
+    y0: int
+    G: np.ndarray
+    band: np.ndarray
+
+
+def _band_gradient(image: np.ndarray, view: ExpectedView, smooth_sigma: float, sigma_y: float | None,
+                   side_margin_px: int, min_cols: int, min_ok: float) -> _Band | None:
+    """The colour gradient over the band's sure columns, or None when too little of it is in view."""
     H, W = image.shape[:2]
-    ua = int(np.ceil(view.sure_u[0])) + side_margin_px
-    ub = int(np.floor(view.sure_u[1])) - side_margin_px
-    ua, ub = max(ua, 0), min(ub, W - 1)
-    empty = BandEdges(np.zeros((0, 2)), np.zeros(0), float("nan"), 0)
-    if ub - ua < 2:
-        return empty
+    ua = max(int(np.ceil(view.sure_u[0])) + side_margin_px, 0)
+    ub = min(int(np.floor(view.sure_u[1])) - side_margin_px, W - 1)
+    if ub - ua < min_cols:
+        return None
     cols = np.arange(ua, ub + 1)
     lo, hi = view.band_at(cols.astype(float))
     ok = np.isfinite(lo) & np.isfinite(hi)
-    if not ok.any():
-        return empty
+    if not ok.any() or ok.mean() < min_ok:
+        return None
     y0 = max(int(np.floor(np.nanmin(lo))) - 3, 0)
     y1 = min(int(np.ceil(np.nanmax(hi))) + 4, H)
     if y1 - y0 < 6:
-        return empty
+        return None
     G = _gradient(image, ua, ub + 1, y0, y1, smooth_sigma, sigma_y)
     rows = y0 + np.arange(G.shape[0])[:, None] + 0.5
-    band = (rows >= lo[None, :]) & (rows <= hi[None, :]) & ok[None, :]
+    return _Band(cols, ok, y0, G, (rows >= lo[None, :]) & (rows <= hi[None, :]) & ok[None, :])
+
+
+def band_edges(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0, rel: float = 0.3,
+               k_noise: float = 6.0, side_margin_px: int = 4, sigma_y: float | None = None) -> BandEdges:
+    """The near top edge's points in ``image`` (BGR or grey) inside ``view``'s band."""
+    empty = BandEdges(np.zeros((0, 2)), np.zeros(0), float("nan"), 0)
+    b = _band_gradient(image, view, smooth_sigma, sigma_y, side_margin_px, 2, 0.0)
+    if b is None:
+        return empty
+    cols, ok, y0, G, band = b.cols, b.ok, b.y0, b.G, b.band
     Gb = np.where(band, G, 0.0)
     vals = G[band]
     # the band's noise: the median gradient is flat face or wall almost everywhere, MAD-scaled
@@ -89,3 +109,70 @@ def band_edges(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0,
     off = np.where(den < 0, 0.5 * (g0 - g2) / np.where(den == 0, -1, den), 0.0)
     y = y0 + i + 0.5 + np.clip(off, -0.5, 0.5)
     return BandEdges(np.column_stack([cols[c].astype(float), y]), g1.astype(float), noise, int(ok.sum()))
+
+
+@dataclass(frozen=True)
+class BandLine:
+    """A straight edge found across the band: ``v = m u + c`` (px), its score (the gradient most of
+    its columns reach, DN/px) and the band's noise level (DN/px)."""
+
+    m: float
+    c: float
+    score: float
+    noise: float
+
+
+def lowest_band_line(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 3.0, k_line: float = 3.0,
+                     max_tilt_deg: float = 5.0, step_deg: float = 0.1, quantile: float = 0.3,
+                     side_margin_px: int = 4, sigma_y: float = 0.5, block_px: int = 8) -> BandLine | None:
+    """The lowest straight edge that crosses most of the band's columns.
+
+    Per-column peaks keep an edge only where it is strong against the column's strongest, so an
+    object behind the part with more contrast than the part's own edge (a dark box on the wall
+    just above a part nearly the wall's grey) wins every column. Summed along a line instead, a
+    weak straight edge stands out of the noise by the square root of its length. Every line
+    through the band at tilts within ``max_tilt_deg`` of the camera model's nominal edge is scored
+    by the ``quantile`` of the gradient along it (so it must be there in most columns, not in a
+    few strong ones); of the lines scoring above ``k_line`` times the band's noise that are peaks
+    across the band, the lowest is the part's near top edge (anything behind the part lies above
+    its silhouette). None when no line stands out."""
+    b = _band_gradient(image, view, smooth_sigma, sigma_y, side_margin_px, 10, 0.5)
+    if b is None:
+        return None
+    cols, y0, G, band = b.cols, b.y0, b.G, b.band
+    ua, ub = int(cols[0]), int(cols[-1])
+    vals = G[band]
+    if not vals.size:
+        return None
+    noise = float(1.4826 * np.median(vals))
+    Gb = np.where(band, G, 0.0)
+    (nu0, nv0), (nu1, nv1) = view.nominal_edge
+    m_nom = (nv1 - nv0) / (nu1 - nu0) if nu1 != nu0 else 0.0
+    a_nom = np.degrees(np.arctan(m_nom))
+    slopes = np.tan(np.radians(a_nom + np.arange(-max_tilt_deg, max_tilt_deg + 1e-9, step_deg)))
+    # columns averaged in blocks short enough that a line drifts less than a pixel across one
+    nb = max(len(cols) // block_px, 1)
+    Gk = Gb[:, : nb * block_px].reshape(Gb.shape[0], nb, block_px).mean(2)
+    uc = 0.5 * (ua + ub)
+    du = cols[: nb * block_px].reshape(nb, block_px).mean(1) - uc
+    n_rows = G.shape[0]
+    centre = np.arange(n_rows)  # the line's row index at the middle column
+    j = np.arange(nb)
+    q = min(int(quantile * nb), nb - 1)
+    scores = np.zeros((len(slopes), n_rows))
+    for k, m in enumerate(slopes):
+        idx = centre[:, None] + np.round(m * du)[None, :].astype(int)
+        inside = (idx >= 0) & (idx < n_rows)
+        g = np.where(inside, Gk[np.clip(idx, 0, n_rows - 1), j[None, :]], 0.0)
+        scores[k] = np.partition(g, q, axis=1)[:, q]
+    best_k = scores.argmax(0)
+    profile = scores[best_k, centre]
+    peak = np.zeros(n_rows, bool)
+    peak[1:-1] = (profile[1:-1] >= profile[:-2]) & (profile[1:-1] > profile[2:])
+    strong = np.nonzero(peak & (profile > max(k_line * noise, 1.0)))[0]
+    if not len(strong):
+        return None
+    i = int(strong.max())
+    m = float(slopes[best_k[i]])
+    vc = y0 + i + 0.5
+    return BandLine(m, vc - m * uc, float(profile[i]), noise)

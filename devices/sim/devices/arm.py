@@ -90,6 +90,11 @@ class SimArm:
             acc, np.random.default_rng(np.random.SeedSequence([g.calibration_seed, 0xACC])), refs,
             R_ref=self._pose[:3, :3])  # home: the tool-down orientation the arm works about
 
+    @property
+    def accuracy_field(self) -> PoseErrorField | None:
+        """The robot's kinematic error (twin only: the calibration procedures touch with it)."""
+        return self._field
+
     def _check(self) -> None:
         if self.world.dropped(self.name, self.world.clock.now()):
             raise DeviceError(self.name, LINK_DOWN, "RTDE connection lost")

@@ -8,6 +8,8 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from screwdrive.executive.cli.args import positive_float, positive_int
 from screwdrive.executive.cli.args import seed as seed_arg
 from screwdrive.executive.cli.exit import Exit
@@ -97,6 +99,44 @@ def run_tcp(args: argparse.Namespace) -> int:
     return Exit.FAILED if bad and not (args.write_cell and args.force) else Exit.OK
 
 
+def run_touchup(args: argparse.Namespace) -> int:
+    from screwdrive.executive.studies import calibrate as cc
+
+    # computed and written before anything is printed: a broken pipe cuts the report, not the cell
+    try:
+        lines = []
+        if args.simulate is not None:
+            n = cc.simulate_touchup(args.cell, Path(args.samples), args.simulate, args.seed)
+            lines.append(f"simulated the touch-up on the twin: {n} touches -> {args.samples}")
+        r = cc.fit_touchup(cc.read_csv(Path(args.samples), cc.JOINT_HEADER), args.cell,
+                           args.max_residual_mm or cc.TOUCHUP_MAX_RESIDUAL_MM)
+        m = r["map"]
+        grad = float(np.linalg.norm(m.gradient, 2))
+        lines += [f"local accuracy map from {r['n']} touches over {m.directions} directions: e at the centre "
+                  + " ".join(f"{v * 1000:+.4f}" for v in m.offset_m) + f" mm, gradient {grad * 1000:.3f} mm/m",
+                  f"  measured error per touch {r['errors_mm'].mean():.4f} mm mean, {r['errors_mm'].max():.4f} max; "
+                  f"left after the map: rms {m.rms_m * 1000:.4f} mm, max {r['residuals_mm'].max():.4f} mm "
+                  f"(bound {r['max_residual_mm']:g} mm)",
+                  f"  map 1-sigma {m.sigma_m * 1000:.4f} mm at the worst touched point; design condition "
+                  f"{m.condition:.3g}; {r['note']}",
+                  "  per touch (mm): " + " ".join(f"{v:.4f}" for v in r["residuals_mm"])]
+        lines += [f"warning: {w}" for w in r["warnings"]]
+        bad = bool(r["warnings"])
+        if args.write_cell and bad and not args.force:
+            lines.append(f"not written: {args.write_cell} (re-do what the warnings say, or --force)")
+        elif args.write_cell:
+            cc.write_cell(args.cell, Path(args.write_cell), accuracy=r)
+            lines.append(f"wrote calibration.accuracy_map -> {args.write_cell}")
+        if args.json:
+            lines.append(json.dumps({"n": r["n"], "accuracy_map": cc.accuracy_spec(m, r["n"]),
+                                     "residuals_mm": [float(v) for v in r["residuals_mm"]],
+                                     "redo": [i + 1 for i in r["redo"]], "warnings": r["warnings"]}))
+    except INPUT_ERRORS as exc:
+        return fail(f"{type(exc).__name__}: {exc}")
+    print("\n".join(lines), flush=True)
+    return Exit.FAILED if bad and not (args.write_cell and args.force) else Exit.OK
+
+
 def run_plan(args: argparse.Namespace) -> int:
     from screwdrive.executive.studies.calibrate import JOINT_HEADER
     from screwdrive.perception.calibration import touch_plan
@@ -131,10 +171,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--max-residual-mm", type=positive_float, default=None, metavar="MM",
                    help="a point whose residual exceeds this is to be re-done (default 0.2)")
     t.add_argument("--force", action="store_true", help="write the cell even when the fit warns")
+    u = ks.add_parser("touchup", help="the arm's local accuracy where it screws, from touches on a seated "
+                                      "reference part at the screwing orientation (after `calibrate tcp`)")
+    u.add_argument("samples", help="CSV: the joint procedure's columns, one row per hole centre viewed from the "
+                                   "cycle's view pose and touched keeping that orientation")
+    u.add_argument("--max-residual-mm", type=positive_float, default=None, metavar="MM",
+                   help="a touch whose residual from the map exceeds this is to be re-done (default 0.15)")
+    u.add_argument("--force", action="store_true", help="write the cell even when the fit warns")
     pl = ks.add_parser("plan", help="the poses of the joint camera + tool-tip procedure, for the integrator")
     pl.add_argument("--points", type=positive_int, default=25)
     pl.set_defaults(func=run_plan)
-    for sp in (a, t):
+    for sp in (a, t, u):
         sp.add_argument("--cell", default=None, help="cell whose nominal values seed and receive the result")
         sp.add_argument("--write-cell", default=None, help="write the cell with the result here")
         sp.add_argument("--simulate", type=positive_int, default=None, metavar="N",
@@ -143,3 +190,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         sp.add_argument("--json", action="store_true")
     a.set_defaults(func=run_angle)
     t.set_defaults(func=run_tcp)
+    u.set_defaults(func=run_touchup)

@@ -238,7 +238,7 @@ def test_a_cycle_checks_the_station_tilt_against_the_arm_and_removes_the_yaw_cou
     c = campaign.measure_cycle(campaign.CycleSpec(str(default_cell_path().parent.parent / "assembly_object_1.yaml"),
                                                   seed=2, cell=str(cell)))
     assert c["station_check_ok"] is True
-    est, ref, arm, true = (np.array(c[k]) for k in ("tilt_est", "tilt_refined", "tilt_arm", "tilt_true"))
+    est, ref, arm, true = (np.array(c[k]) for k in ("tilt_est", "tilt_refined_part", "tilt_arm", "tilt_true"))
     assert ref[0] == pytest.approx(est[0])  # c1 has no coupling in this cell
     assert ref[1] != pytest.approx(est[1], abs=1e-4)  # c2's is removed at the registered yaw
     assert np.all(np.abs(arm - true) < 0.3)  # the arm's plane, within the floor's slope
