@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from screwdrive.perception.geometry import compose, invert, make_pose
+from screwdrive.perception.metrics import normal_angles
 
 #: Rotation of a frame looking down at the part (camera or tool): x along part x, z along part -z.
 LOOK_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -86,8 +87,6 @@ def normal_tilt_deg(roll_deg: float, pitch_deg: float, yaw_deg: float) -> tuple[
     roll = angle to y - 90, pitch = 90 - angle to x). The two differ by about yaw x the other
     tilt (0.1 deg at 2 deg of yaw and 3 deg of tilt): a yawed part's edge slopes are its own
     roll and pitch, its normal leans along WS axes that are turned against them."""
-    from screwdrive.perception.metrics import normal_angles
-
     n = Rotation.from_euler("xyz", [roll_deg, pitch_deg, yaw_deg], degrees=True).apply([0.0, 0.0, 1.0])
     tx, ty = normal_angles(n)
     return ty - 90.0, 90.0 - tx

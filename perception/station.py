@@ -48,7 +48,7 @@ import numpy as np
 
 from screwdrive.perception.detector import Detection
 from screwdrive.perception.evidence.edge_fit import fit_step_edge
-from screwdrive.perception.evidence.edges import BandLine, band_edges, lowest_band_line
+from screwdrive.perception.evidence.edges import BandLine, band_edges, band_gradient, lowest_band_line
 from screwdrive.perception.evidence.gates import StationLimits, box_measures, check_estimate
 from screwdrive.perception.evidence.view import ExpectedView
 from screwdrive.perception.geometry import CameraIntrinsics, undistort_pixels
@@ -257,6 +257,7 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
     measures: dict[str, float] = {}
     if view is not None and detector is not None:
         measures.update(box_measures(det.box, view.part_box, view.core_box))
+    gradient = None  # the band's gradient (default with a camera model), shared by both edge searches
     if method == "paper":
         pts = undistort_pixels(paper_edges(gray, box), intrinsics)
         if len(pts) < 2:
@@ -273,7 +274,8 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
         measures["coverage"] = float(len(pts)) / max(box[2] - box[0], 1)
     else:
         if view is not None:
-            be = band_edges(bgr, view, s.band_sigma_u, k_noise=s.band_k_noise, sigma_y=s.band_sigma_v)
+            gradient = band_gradient(bgr, view, s.band_sigma_u, s.band_sigma_v)
+            be = band_edges(gradient, k_noise=s.band_k_noise)
             raw, searched = be.points, max(be.columns_searched, 1)
             contrast, noise = be.contrast, be.noise
         else:
@@ -296,7 +298,7 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
     measures.update(_fit_measures(pts, inl, m, c, s.band_sigma_u if method == "default" else 0.5))
     if method == "default" and view is not None and s.edge_fit:
         first = (m, c)
-        lowest = lowest_band_line(bgr, view, s.band_sigma_u, s.line_k_noise, sigma_y=s.band_sigma_v)
+        lowest = lowest_band_line(gradient, view, s.line_k_noise)
         if lowest is not None and intrinsics is not None and any(intrinsics.dist):
             ends = np.array([[u, lowest.m * u + lowest.c] for u in view.sure_u])
             (ua, va), (ub, vb) = undistort_pixels(ends, intrinsics)

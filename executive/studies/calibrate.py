@@ -66,6 +66,13 @@ def _joint_samples(rows) -> np.ndarray:
     return A
 
 
+def _write_joint_csv(out: Path, rows) -> None:
+    """Rows of the joint procedure's columns (``JOINT_HEADER``) as the CSV its fits read."""
+    from screwdrive.executive.studies.cell_edit import write_atomic
+
+    write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
+
+
 def _twin(cell: str | None, seed: int = 0) -> tuple[Path, CellFile, Cell, SimWorld]:
     """(cell path, cell file, cell, its simulated world): the twin a calibration is simulated on."""
     from screwdrive.devices.cell import default_cell_path, load_cell, read_cell_file
@@ -116,12 +123,11 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
 def simulate_tcp(cell: str | None, out: Path, n: int = 25, seed: int = 0) -> int:
     """The joint procedure on the twin: ``touch_plan(n)`` viewed and touched, one row per point."""
     from screwdrive.devices.sim.calibration_procedure import joint_observations
-    from screwdrive.executive.studies.cell_edit import write_atomic
     from screwdrive.perception.calibration import touch_plan
 
     _, _, _, world = _twin(cell)
     rows = joint_observations(world, touch_plan(max(n, 4)), seed=seed)
-    write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
+    _write_joint_csv(out, rows)
     return len(rows)
 
 
@@ -138,12 +144,11 @@ def touchup_points(cf: CellFile, part, n: int) -> tuple[list[str], np.ndarray]:
 def simulate_touchup(cell: str | None, out: Path, n: int = 24, seed: int = 0) -> int:
     """The touch-up on the twin (devices/sim/calibration_procedure.touchup_observations)."""
     from screwdrive.devices.sim.calibration_procedure import touchup_observations
-    from screwdrive.executive.studies.cell_edit import write_atomic
 
     _, cf, c, world = _twin(cell)
     _, pts = touchup_points(cf, c.part, n)
     rows = touchup_observations(world, pts, seed=seed)
-    write_atomic(out, ",".join(JOINT_HEADER) + "\n" + "".join(",".join(f"{v:.6f}" for v in r) + "\n" for r in rows))
+    _write_joint_csv(out, rows)
     return len(rows)
 
 

@@ -84,13 +84,13 @@ def _strip(image: np.ndarray, line: tuple[float, float], u0: int, u1: int, w: in
 
 
 def _residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
-               groups: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted residuals of the step model at parameters (m, c, log s per channel group), levels
+               w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted residuals of the step model at parameters (m, c, log s), levels
     solved per column and channel by weighted least squares; also the steps b (n, channels).
     ``w`` (0 or 1 per value) leaves out clipped pixels, whose level is not the scene's."""
     m, c = p[0], p[1]
     d = v - (m * u[:, None] + c)  # (n, k)
-    phi = ndtr(d[:, :, None] / np.exp(p[2 + groups])[None, None, :])  # (n, k, ch)
+    phi = np.broadcast_to(ndtr(d / math.exp(p[2]))[:, :, None], vals.shape)  # (n, k, ch)
     sw, sp, spp = w.sum(1), (w * phi).sum(1), (w * phi * phi).sum(1)  # (n, ch)
     si, spi = (w * vals).sum(1), (w * phi * vals).sum(1)
     den = sw * spp - sp * sp
@@ -101,25 +101,9 @@ def _residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
     return r.ravel(), b
 
 
-COLOUR_MODES = ("bgr", "gray", "ycrcb")
-
-
-def _channels(vals: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
-    """The strip's values in the fitted colour space, and each channel's blur group."""
-    if vals.shape[2] == 1 or mode == "gray":
-        g = vals.mean(2, keepdims=True) if vals.shape[2] > 1 else vals
-        return g, np.zeros(1, int)
-    if mode == "ycrcb":
-        # JPEG keeps luma at full resolution and halves chroma: each gets its own blur
-        b, g, r = vals[:, :, 0], vals[:, :, 1], vals[:, :, 2]
-        y = 0.299 * r + 0.587 * g + 0.114 * b
-        return np.stack([y, 0.713 * (r - y), 0.564 * (b - y)], 2), np.array([0, 1, 1])
-    return vals, np.zeros(vals.shape[2], int)
-
-
 def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[float, float],
                   half_width_px: int = 5, intrinsics: CameraIntrinsics | None = None,
-                  blur0_px: float = 1.0, colour: str = "bgr", block_px: int = 8, support_px: float = 1.0,
+                  blur0_px: float = 1.0, block_px: int = 8, support_px: float = 1.0,
                   support_k: float = 4.0, clip_dn: float = 250.0) -> StepEdgeFit | None:
     """Refine ``line`` (undistorted px) over columns ``u_range`` of ``image`` (BGR or grey); None
     when the strip leaves the image or the fit does not converge to a step."""
@@ -129,27 +113,25 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
     strip = _strip(image, line, u0, u1, half_width_px, intrinsics)
     if strip is None:
         return None
-    u, v, raw = strip
-    vals, groups = _channels(raw, colour)
-    ng = int(groups.max()) + 1
+    u, v, vals = strip
     uc = 0.5 * (u0 + u1)  # fit about the middle: slope and offset uncorrelated
     us = u - uc
     m0, c0 = line
-    p0 = np.array([m0, m0 * uc + c0, *([math.log(blur0_px)] * ng)])
-    w = (raw < clip_dn).all(2, keepdims=True) * np.ones((1, 1, vals.shape[2]))
-    r0, _ = _residuals(p0, us, v, vals, groups, w)
+    p0 = np.array([m0, m0 * uc + c0, math.log(blur0_px)])
+    w = (vals < clip_dn).all(2, keepdims=True) * np.ones((1, 1, vals.shape[2]))
+    r0, _ = _residuals(p0, us, v, vals, w)
     noise = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 0.5)
-    lo = [m0 - 0.05, p0[1] - half_width_px + 1, *([math.log(0.3)] * ng)]
-    hi = [m0 + 0.05, p0[1] + half_width_px - 1, *([math.log(half_width_px / 1.5)] * ng)]
+    lo = [m0 - 0.05, p0[1] - half_width_px + 1, math.log(0.3)]
+    hi = [m0 + 0.05, p0[1] + half_width_px - 1, math.log(half_width_px / 1.5)]
     try:
-        sol = least_squares(_residuals_only, p0, args=(us, v, vals, groups, w), loss="soft_l1",
-                            f_scale=2.0 * noise, bounds=(lo, hi), x_scale=[1e-3, 0.1, *([0.1] * ng)],
+        sol = least_squares(_residuals_only, p0, args=(us, v, vals, w), loss="soft_l1",
+                            f_scale=2.0 * noise, bounds=(lo, hi), x_scale=[1e-3, 0.1, 0.1],
                             max_nfev=60)
     except (ValueError, np.linalg.LinAlgError):
         return None
     if sol.status <= 0:
         return None
-    r, b = _residuals(sol.x, us, v, vals, groups, w)
+    r, b = _residuals(sol.x, us, v, vals, w)
     dof = max(r.size - len(p0), 1)
     sigma2 = float(np.sum(sol.fun ** 2)) / dof
     try:
@@ -158,7 +140,7 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
     except np.linalg.LinAlgError:
         return None
     m, c_mid = float(sol.x[0]), float(sol.x[1])
-    offsets = _column_offsets(sol.x, us, v, vals, groups, b, w)
+    offsets = _column_offsets(sol.x, us, v, vals, b, w)
     slope_se = max(math.sqrt(max(float(cov[0, 0]), 0.0)), _block_slope_se(us, offsets, block_px))
     bn = np.sqrt((b * b).sum(1))
     noise_dn = 1.4826 * float(np.median(np.abs(r - np.median(r))))
@@ -171,12 +153,12 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
                        noise_dn, float(np.median(bn)), len(u), float(on.mean()), rms)
 
 
-def _column_offsets(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, groups: np.ndarray,
-                    b: np.ndarray, w: np.ndarray, steps: int = 3) -> np.ndarray:
+def _column_offsets(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, b: np.ndarray,
+                    w: np.ndarray, steps: int = 3) -> np.ndarray:
     """Each column's own edge position relative to the fitted line (px): Gauss-Newton on one
     offset per column with the levels and steps of the global fit."""
     m, c = p[0], p[1]
-    s = np.exp(p[2 + groups])[None, None, :]
+    s = math.exp(p[2])
     d0 = v - (m * u[:, None] + c)
     e = np.zeros(len(u))
     a = None
@@ -210,5 +192,5 @@ def _block_slope_se(u: np.ndarray, offsets: np.ndarray, block_px: int) -> float:
 
 
 def _residuals_only(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
-                    groups: np.ndarray, w: np.ndarray) -> np.ndarray:
-    return _residuals(p, u, v, vals, groups, w)[0]
+                    w: np.ndarray) -> np.ndarray:
+    return _residuals(p, u, v, vals, w)[0]

@@ -2,7 +2,9 @@
 
 API
 ---
-``band_edges(image, view, smooth_sigma=1.0, rel=0.3, k_noise=6.0, side_margin_px=4) -> BandEdges``
+``band_gradient(image, view, smooth_sigma=1.0, sigma_y=None, side_margin_px=4) -> BandGradient | None``
+``band_edges(band_gradient, rel=0.3, k_noise=6.0) -> BandEdges``
+``lowest_band_line(band_gradient, view, k_line=3.0, ...) -> BandLine | None``
 
 Per image column of the band (``screwdrive.perception.evidence.view.ExpectedView``), the vertical
 colour gradient magnitude ``sqrt(sum_c (d I_c / dv)^2)`` after a small Gaussian: it does not care
@@ -50,29 +52,33 @@ def _gradient(image: np.ndarray, x0: int, x1: int, y0: int, y1: int, sigma: floa
 
 
 @dataclass(frozen=True)
-class _Band:
-    """The band's gradient: columns, the rows it allows at each, the gradient over its bounding
-    rows (row i between image rows y0 + i and y0 + i + 1) and which of those cells are in it."""
+class BandGradient:
+    """The colour gradient over the band's sure columns (``cols``): ``G`` over the band's bounding
+    rows (row i between image rows y0 + i and y0 + i + 1), ``band`` which of its cells the camera
+    model allows, ``ok`` the columns where it puts the band, ``noise`` the band's noise level
+    (DN/px): the median gradient is flat face or wall almost everywhere, MAD-scaled."""
 
     cols: np.ndarray
-    ok: np.ndarray  # columns where the camera model puts the band
+    ok: np.ndarray
     y0: int
     G: np.ndarray
     band: np.ndarray
+    noise: float
 
 
-def _band_gradient(image: np.ndarray, view: ExpectedView, smooth_sigma: float, sigma_y: float | None,
-                   side_margin_px: int, min_cols: int, min_ok: float) -> _Band | None:
-    """The colour gradient over the band's sure columns, or None when too little of it is in view."""
+def band_gradient(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0, sigma_y: float | None = None,
+                  side_margin_px: int = 4) -> BandGradient | None:
+    """The gradient of ``image`` (BGR or grey) in ``view``'s band, smoothed ``smooth_sigma`` along
+    the edge and ``sigma_y`` across it; None when the band is not in the image."""
     H, W = image.shape[:2]
     ua = max(int(np.ceil(view.sure_u[0])) + side_margin_px, 0)
     ub = min(int(np.floor(view.sure_u[1])) - side_margin_px, W - 1)
-    if ub - ua < min_cols:
+    if ub - ua < 2:
         return None
     cols = np.arange(ua, ub + 1)
     lo, hi = view.band_at(cols.astype(float))
     ok = np.isfinite(lo) & np.isfinite(hi)
-    if not ok.any() or ok.mean() < min_ok:
+    if not ok.any():
         return None
     y0 = max(int(np.floor(np.nanmin(lo))) - 3, 0)
     y1 = min(int(np.ceil(np.nanmax(hi))) + 4, H)
@@ -80,21 +86,18 @@ def _band_gradient(image: np.ndarray, view: ExpectedView, smooth_sigma: float, s
         return None
     G = _gradient(image, ua, ub + 1, y0, y1, smooth_sigma, sigma_y)
     rows = y0 + np.arange(G.shape[0])[:, None] + 0.5
-    return _Band(cols, ok, y0, G, (rows >= lo[None, :]) & (rows <= hi[None, :]) & ok[None, :])
-
-
-def band_edges(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0, rel: float = 0.3,
-               k_noise: float = 6.0, side_margin_px: int = 4, sigma_y: float | None = None) -> BandEdges:
-    """The near top edge's points in ``image`` (BGR or grey) inside ``view``'s band."""
-    empty = BandEdges(np.zeros((0, 2)), np.zeros(0), float("nan"), 0)
-    b = _band_gradient(image, view, smooth_sigma, sigma_y, side_margin_px, 2, 0.0)
-    if b is None:
-        return empty
-    cols, ok, y0, G, band = b.cols, b.ok, b.y0, b.G, b.band
-    Gb = np.where(band, G, 0.0)
+    band = (rows >= lo[None, :]) & (rows <= hi[None, :]) & ok[None, :]
     vals = G[band]
-    # the band's noise: the median gradient is flat face or wall almost everywhere, MAD-scaled
     noise = float(1.4826 * np.median(vals)) if vals.size else float("nan")
+    return BandGradient(cols, ok, y0, G, band, noise)
+
+
+def band_edges(b: BandGradient | None, rel: float = 0.3, k_noise: float = 6.0) -> BandEdges:
+    """The near top edge's points in the band's gradient ``b`` (``band_gradient``)."""
+    if b is None:
+        return BandEdges(np.zeros((0, 2)), np.zeros(0), float("nan"), 0)
+    cols, y0, G, noise = b.cols, b.y0, b.G, b.noise
+    Gb = np.where(b.band, G, 0.0)
     peak = np.zeros_like(Gb, bool)
     peak[1:-1] = (Gb[1:-1] >= Gb[:-2]) & (Gb[1:-1] > Gb[2:])
     floor = max(k_noise * noise, 1.0) if np.isfinite(noise) else 1.0
@@ -108,7 +111,7 @@ def band_edges(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 1.0,
     den = g0 - 2 * g1 + g2
     off = np.where(den < 0, 0.5 * (g0 - g2) / np.where(den == 0, -1, den), 0.0)
     y = y0 + i + 0.5 + np.clip(off, -0.5, 0.5)
-    return BandEdges(np.column_stack([cols[c].astype(float), y]), g1.astype(float), noise, int(ok.sum()))
+    return BandEdges(np.column_stack([cols[c].astype(float), y]), g1.astype(float), noise, int(b.ok.sum()))
 
 
 @dataclass(frozen=True)
@@ -122,9 +125,8 @@ class BandLine:
     noise: float
 
 
-def lowest_band_line(image: np.ndarray, view: ExpectedView, smooth_sigma: float = 3.0, k_line: float = 3.0,
-                     max_tilt_deg: float = 5.0, step_deg: float = 0.1, quantile: float = 0.3,
-                     side_margin_px: int = 4, sigma_y: float = 0.5, block_px: int = 8) -> BandLine | None:
+def lowest_band_line(b: BandGradient | None, view: ExpectedView, k_line: float = 3.0, max_tilt_deg: float = 5.0,
+                     step_deg: float = 0.1, quantile: float = 0.3, block_px: int = 8) -> BandLine | None:
     """The lowest straight edge that crosses most of the band's columns.
 
     Per-column peaks keep an edge only where it is strong against the column's strongest, so an
@@ -136,16 +138,11 @@ def lowest_band_line(image: np.ndarray, view: ExpectedView, smooth_sigma: float 
     few strong ones); of the lines scoring above ``k_line`` times the band's noise that are peaks
     across the band, the lowest is the part's near top edge (anything behind the part lies above
     its silhouette). None when no line stands out."""
-    b = _band_gradient(image, view, smooth_sigma, sigma_y, side_margin_px, 10, 0.5)
-    if b is None:
+    if b is None or len(b.cols) <= 10 or b.ok.mean() < 0.5 or not np.isfinite(b.noise):
         return None
-    cols, y0, G, band = b.cols, b.y0, b.G, b.band
+    cols, y0, G, noise = b.cols, b.y0, b.G, b.noise
     ua, ub = int(cols[0]), int(cols[-1])
-    vals = G[band]
-    if not vals.size:
-        return None
-    noise = float(1.4826 * np.median(vals))
-    Gb = np.where(band, G, 0.0)
+    Gb = np.where(b.band, G, 0.0)
     (nu0, nv0), (nu1, nv1) = view.nominal_edge
     m_nom = (nv1 - nv0) / (nu1 - nu0) if nu1 != nu0 else 0.0
     a_nom = np.degrees(np.arctan(m_nom))

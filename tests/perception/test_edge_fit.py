@@ -92,25 +92,26 @@ def _band_view(W: int = 600, lo: float = 60.0, hi: float = 140.0):
 
 
 def test_the_lowest_straight_edge_wins_over_a_stronger_one_behind_the_part():
-    from screwdrive.perception.evidence.edges import band_edges, lowest_band_line
+    from screwdrive.perception.evidence.edges import band_edges, band_gradient, lowest_band_line
 
     # a dark box on the wall ends 15 px above the part, whose own edge is faint against the wall
     img, m_true, c_true = _edge_image(0.7, (100, 100, 100), (108, 108, 108), noise=1.5, seed=2, v0=110.0)
     img[:, :, :] = np.where((np.arange(200)[:, None, None] < 95) & (img < 104), img - 60, img).astype(np.uint8)
     view = _band_view()
-    peaks = band_edges(img, view, 3.0, k_noise=3.5, sigma_y=0.5)
+    gradient = band_gradient(img, view, 3.0, 0.5)
+    peaks = band_edges(gradient, k_noise=3.5)
     assert np.median(peaks.points[:, 1]) < 96  # the column peaks take the box's edge
-    line = lowest_band_line(img, view, 3.0, 3.0)
+    line = lowest_band_line(gradient, view, 3.0)
     assert line is not None
     assert abs(line.c + line.m * 300 - (c_true + m_true * 300)) < 1.5
     assert abs(math.degrees(math.atan(line.m) - math.atan(m_true))) < 0.3
 
 
 def test_no_straight_edge_in_the_band_is_no_line():
-    from screwdrive.perception.evidence.edges import lowest_band_line
+    from screwdrive.perception.evidence.edges import band_gradient, lowest_band_line
 
     img = np.random.default_rng(3).normal(100, 2.0, (200, 600, 3)).clip(0, 255).astype(np.uint8)
-    assert lowest_band_line(img, _band_view(), 3.0, 3.0) is None
+    assert lowest_band_line(band_gradient(img, _band_view(), 3.0, 0.5), _band_view(), 3.0) is None
 
 
 def test_the_station_estimate_measures_the_part_not_the_box_behind_it():

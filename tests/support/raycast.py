@@ -31,3 +31,16 @@ def part_seen(K: CameraIntrinsics, T_C_P, T_C_G, p, uv: np.ndarray) -> np.ndarra
     tp = slab(T_C_P, lo, hi, rays)
     tg = slab(T_C_G, [-g[0] / 2, -g[1] / 2, -g[2]], [g[0] / 2, g[1] / 2, 0.0], rays)
     return np.isfinite(tp) & (tp < tg)
+
+
+def clear_samples(K: CameraIntrinsics, T_C_P, T_C_G, p, box, n: int,
+                  seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` random pixels around a station truth ``box`` (x0, y0, x1, y1), whether the ray caster
+    sees the part at each, and which are clear: all four corners agree, away from any boundary,
+    where the truth is not a matter of anti-aliasing."""
+    x0, y0, x1, y1 = box
+    rng = np.random.default_rng(seed)
+    uv = np.column_stack([rng.integers(x0 - 20, x1 + 20, n), rng.integers(y0 - 20, y1 + 40, n)]).astype(float)
+    seen = part_seen(K, T_C_P, T_C_G, p, uv)
+    corners = [part_seen(K, T_C_P, T_C_G, p, uv + o) for o in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))]
+    return uv, seen, np.all([c == seen for c in corners], axis=0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +66,22 @@ def _tcp_lines(cc, r) -> list[str]:
     return lines
 
 
+def _write_guarded(args: argparse.Namespace, warned: bool, write: Callable[[], object], what: str) -> list[str]:
+    """Write the cell (``write``) when ``--write-cell`` asks for it, unless the fit warned and
+    ``--force`` is absent; the line that says which happened."""
+    if not args.write_cell:
+        return []
+    if warned and not args.force:
+        return [f"not written: {args.write_cell} (re-do what the warnings say, or --force)"]
+    write()
+    return [f"wrote {what} -> {args.write_cell}"]
+
+
+def _verdict(args: argparse.Namespace, warned: bool) -> int:
+    """A fit that warned fails, unless its cell was written anyway on purpose (``--force``)."""
+    return Exit.FAILED if warned and not (args.write_cell and args.force) else Exit.OK
+
+
 def run_tcp(args: argparse.Namespace) -> int:
     from screwdrive.executive.studies import calibrate as cc
 
@@ -82,11 +99,8 @@ def run_tcp(args: argparse.Namespace) -> int:
              else cc.fit_tcp(rows, args.cell))
         lines += _tcp_lines(cc, r)
         bad = bool(r.get("warnings"))
-        if args.write_cell and bad and not args.force:
-            lines.append(f"not written: {args.write_cell} (re-do what the warnings say, or --force)")
-        elif args.write_cell:
-            cc.write_cell(args.cell, Path(args.write_cell), tcp=r)
-            lines.append(f"wrote calibration.T_F_C and calibration.T_F_TCP -> {args.write_cell}")
+        lines += _write_guarded(args, bad, lambda: cc.write_cell(args.cell, Path(args.write_cell), tcp=r),
+                                "calibration.T_F_C and calibration.T_F_TCP")
         if args.json:
             lines.append(json.dumps({"rms_mm": r["rms_mm"], "n": r["n"], "F_H_C": cc.pose_spec(r["F_H_C"]),
                                      "F_H_TCP": cc.pose_spec(r["F_H_TCP"]),
@@ -96,7 +110,7 @@ def run_tcp(args: argparse.Namespace) -> int:
     except INPUT_ERRORS as exc:
         return fail(f"{type(exc).__name__}: {exc}")
     print("\n".join(lines), flush=True)
-    return Exit.FAILED if bad and not (args.write_cell and args.force) else Exit.OK
+    return _verdict(args, bad)
 
 
 def run_touchup(args: argparse.Namespace) -> int:
@@ -122,11 +136,8 @@ def run_touchup(args: argparse.Namespace) -> int:
                   "  per touch (mm): " + " ".join(f"{v:.4f}" for v in r["residuals_mm"])]
         lines += [f"warning: {w}" for w in r["warnings"]]
         bad = bool(r["warnings"])
-        if args.write_cell and bad and not args.force:
-            lines.append(f"not written: {args.write_cell} (re-do what the warnings say, or --force)")
-        elif args.write_cell:
-            cc.write_cell(args.cell, Path(args.write_cell), accuracy=r)
-            lines.append(f"wrote calibration.accuracy_map -> {args.write_cell}")
+        lines += _write_guarded(args, bad, lambda: cc.write_cell(args.cell, Path(args.write_cell), accuracy=r),
+                                "calibration.accuracy_map")
         if args.json:
             lines.append(json.dumps({"n": r["n"], "accuracy_map": cc.accuracy_spec(m, r["n"]),
                                      "residuals_mm": [float(v) for v in r["residuals_mm"]],
@@ -134,7 +145,7 @@ def run_touchup(args: argparse.Namespace) -> int:
     except INPUT_ERRORS as exc:
         return fail(f"{type(exc).__name__}: {exc}")
     print("\n".join(lines), flush=True)
-    return Exit.FAILED if bad and not (args.write_cell and args.force) else Exit.OK
+    return _verdict(args, bad)
 
 
 def run_plan(args: argparse.Namespace) -> int:

@@ -20,7 +20,7 @@ from screwdrive.devices.sim.render import (
 from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import load_part
 from screwdrive.trees import trees_root
-from tests.support.raycast import part_seen
+from tests.support.raycast import clear_samples
 
 ARM_K = CameraIntrinsics.from_sensor(2448, 2048, 3.45, 12.0)
 ST_K = CameraIntrinsics(1360.0, 1360.0, 959.5, 539.5, 1920, 1080)
@@ -90,11 +90,7 @@ def test_station_view_of_every_look_has_its_edge_and_mask_where_they_are(name):
     np.testing.assert_allclose(np.array(t.edge_px), e[np.argsort(e[:, 0])], atol=1e-6)
     # the mask is what a ray caster sees, the jaw block in front of the part's bottom included
     x0, y0, x1, y1 = t.box
-    rng = np.random.default_rng(3)
-    uv = np.column_stack([rng.integers(x0 - 20, x1 + 20, 3000), rng.integers(y0 - 20, y1 + 40, 3000)]).astype(float)
-    seen = part_seen(K, T_C_P, T_C_G, p, uv)
-    corners = [part_seen(K, T_C_P, T_C_G, p, uv + o) for o in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))]
-    clear = np.all([c == seen for c in corners], axis=0)
+    uv, seen, clear = clear_samples(K, T_C_P, T_C_G, p, t.box, 3000)
     assert clear.sum() > 2000 and seen[clear].sum() > 800
     got = t.mask[uv[:, 1].astype(int), uv[:, 0].astype(int)]
     wrong = int((got[clear] != seen[clear]).sum())

@@ -9,7 +9,7 @@ from screwdrive.devices.sim.render import ArmRenderOptions, StationRenderOptions
 from screwdrive.perception.geometry import CameraIntrinsics, invert, look_at, make_pose, pose_from_euler
 from screwdrive.perception.part import load_part
 from screwdrive.trees import trees_root
-from tests.support.raycast import part_seen
+from tests.support.raycast import clear_samples, part_seen
 
 ARM_K = CameraIntrinsics.from_sensor(2448, 2048, 3.45, 12.0)
 ST_K = CameraIntrinsics(1360.0, 1360.0, 959.5, 539.5, 1920, 1080)
@@ -138,12 +138,7 @@ def test_station_mask_and_edge_match_ray_casting_with_the_jaws_in_front(roll):
     r = render_station_view(p, T_C_P, ST_K, np.random.default_rng(0),
                             StationRenderOptions(jpeg_quality=None, noise=False, T_C_G=T_C_G))
     x0, y0, x1, y1 = r.truth.box
-    rng = np.random.default_rng(3)
-    uv = np.column_stack([rng.integers(x0 - 20, x1 + 20, 4000), rng.integers(y0 - 20, y1 + 40, 4000)]).astype(float)
-    seen = part_seen(ST_K, T_C_P, T_C_G, p, uv)
-    # pixels whose four corners agree: away from any boundary, where the truth is not a matter of AA
-    corners = [part_seen(ST_K, T_C_P, T_C_G, p, uv + o) for o in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))]
-    clear = np.all([c == seen for c in corners], axis=0)
+    uv, seen, clear = clear_samples(ST_K, T_C_P, T_C_G, p, r.truth.box, 4000)
     assert clear.sum() > 3000 and seen[clear].sum() > 1000
     got = r.truth.mask[uv[:, 1].astype(int), uv[:, 0].astype(int)]
     wrong = int((got[clear] != seen[clear]).sum())
