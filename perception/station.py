@@ -19,8 +19,9 @@ label="part", intrinsics=None, view=None, limits=None, expected_label=None) -> S
   stronger edge of something behind it), the search starts from it instead. The line is then
   refined by a blurred step fitted to every pixel of a strip about it
   (``screwdrive.perception.evidence.edge_fit``: levels per column and channel, clipped pixels left
-  out, the slope's standard error from block-averaged column offsets), and the columns whose own
-  step lies on the line are its support. The height from the line at the middle of the part's
+  out, the slope's standard error from block-averaged column offsets, a second step just above
+  modelled when the strip holds one), and the columns whose own step lies on the line are its
+  support. The height from the line at the middle of the part's
   columns. Without a detector the band is the ROI (no segmentation). Then the gates of
   ``screwdrive.perception.evidence.gates``: ``ok`` only when all pass, else ``suspect`` with the
   reasons; ``failed`` when there is no number at all.
@@ -79,6 +80,7 @@ class StationSettings:
     edge_fit_margin_px: float = 4.0  # columns left out at each end of the sure width
     line_k_noise: float = 3.0  # a straight edge across the band must exceed this many times its noise
     lower_edge_px: float = 2.0  # a straight edge this far below the column peaks' line replaces it
+    edge_fit_two_steps: bool = True  # the step fit may model a second straight edge just above the part's
 
 
 @dataclass
@@ -308,14 +310,15 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
             # the lowest edge, so what they chose lies behind the part
             first = (lowest.m, lowest.c)
         fit = fit_step_edge(bgr, first, (view.sure_u[0] + s.edge_fit_margin_px, view.sure_u[1] - s.edge_fit_margin_px),
-                            s.edge_fit_half_px, intrinsics)
+                            s.edge_fit_half_px, intrinsics, two_steps=s.edge_fit_two_steps)
         if fit is None:
             est.edge_points, est.inliers = pts, inl
             return fail("no straight step fits the image around the edge points")
         m, c = fit.m, fit.c
         y_mean = m * xc + c
         measures.update({"coverage": fit.support * fit.columns / searched, "inlier_ratio": fit.support,
-                         "rms_px": fit.offset_rms_px, "tilt_sigma_deg": fit.slope_sigma_deg})
+                         "rms_px": fit.offset_rms_px, "tilt_sigma_deg": fit.slope_sigma_deg,
+                         "second_step": float(fit.second_step)})
     theta = float(np.degrees(np.arctan(m)))
     est.timings_ms["edges_fit"] = (time.perf_counter() - t1) * 1000.0
     est.line = (m, c)

@@ -96,7 +96,8 @@ class Runner:
     ``observer`` is the tree's one ``StatusObserver``: ``runner.subscribe(fn)`` has ``fn`` called
     with each tick's status changes (progress lines, tracer, harness) without walking the tree.
     ``post_tick`` handlers run after every tick with the tree itself (for checks that read the
-    tree's count or stop the run); ``max_time_s`` is measured on the run's clock.
+    tree's count or stop the run); ``max_time_s`` is measured on the run's clock, less the time the
+    run was held (paused by the operator).
     """
 
     tree: py_trees.trees.BehaviourTree
@@ -131,9 +132,13 @@ class Runner:
         outcome: Outcome | None = None
         message = ""
         schedule = start  # when tick 0 was due: moved on by a hold, so a pause is not caught up
+        held_s = 0.0  # clock time spent held (paused): not run time, so not held against max_time_s
         while outcome is None:
-            if not self.stop and self.hold is not None and self.hold():
-                schedule = self.clock.now() - ticks * period
+            if not self.stop and self.hold is not None:
+                before = self.clock.now()
+                if self.hold():
+                    held_s += self.clock.now() - before
+                    schedule = self.clock.now() - ticks * period
             if self.stop:
                 outcome, message = "interrupted", f"halted by {self.stop.reason or self.stop.signal_name}"
                 break
@@ -145,7 +150,7 @@ class Runner:
             elif status == Status.FAILURE:
                 outcome = "failure"
                 message = failure_reason(self.tree.root)
-            elif self.max_time_s is not None and self.clock.now() - start + period > self.max_time_s + 1e-9:
+            elif self.max_time_s is not None and self.clock.now() - start - held_s + period > self.max_time_s + 1e-9:
                 outcome, message = "time_limit", f"time limit of {self.max_time_s:g} s reached"
             else:
                 self.clock.sleep_until(schedule + ticks * period)

@@ -20,6 +20,7 @@ import hashlib
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -328,10 +329,12 @@ TILT_OK_DEG = 0.05  # an estimate within this of the truth is a success
 WRONG_DEG = 0.5  # an "ok" farther than this from the truth is a confident wrong answer
 
 
-def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1", "assembly_object_2")) -> list[dict]:
+def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1", "assembly_object_2"),
+                      progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Station images of each look (world seeds ``worlds``, both parts, both cameras, captured as the
     cycle captures them) through the paper's method (the model's box), the default method with the
-    model and without one; one row per image and method, with the error against the twin's truth."""
+    model and without one; one row per image and method, with the error against the twin's truth.
+    ``progress(done, total)`` is called after each world's images."""
     from screwdrive.dataset.train import twin_station_frames
     from screwdrive.devices.cell import default_cell_path, read_cell_file
     from screwdrive.perception.evidence.gates import StationLimits, height_window
@@ -342,10 +345,14 @@ def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1"
 
     cal = read_cell_file(default_cell_path()).calibration
     rows = []
+    done, total = 0, len(parts) * len(looks) * len(worlds)
     for pn in parts:
         part = load_part(trees_root() / "parts" / f"{pn}.yaml")
         for look in looks:
             for seed in worlds:
+                if progress is not None and done:
+                    progress(done, total)
+                done += 1
                 for cam, image, truth in twin_station_frames(seed, pn, True, look):
                     spec = cal.stations[cam]
                     st = StationSettings(spec.delta_cal_deg, spec.k1, spec.k2, spec.y_ref_px)
@@ -363,6 +370,8 @@ def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1"
                         rows.append({"look": look, "part": pn, "seed": seed, "camera": cam, "method": m,
                                      "status": est.status, "error_deg": err, "message": est.message,
                                      "ms": (time.perf_counter() - t0) * 1000.0})
+    if progress is not None:
+        progress(done, total)
     return rows
 
 
@@ -431,6 +440,7 @@ def run_looks_bench(args) -> int:
     import cv2
 
     from screwdrive.dataset.train import HELD_OUT_LOOKS, parse_looks, parse_range
+    from screwdrive.executive.studies.campaign import progress
     from screwdrive.perception.detector import YoloSegDetector
     from screwdrive.trees import trees_root
 
@@ -441,7 +451,8 @@ def run_looks_bench(args) -> int:
         model = args.model or str(trees_root() / "models" / "station_seg.onnx")
         detector = YoloSegDetector(model, threads=1)
         t0 = time.perf_counter()
-        rows = station_look_rows(looks, worlds, detector)
+        rows = station_look_rows(looks, worlds, detector,
+                                 progress=lambda k, n: progress(k, n, t0, "station", sys.stderr))
         arm = arm_look_rows(looks, args.images, args.seed)
     except Exception as e:
         print(f"error: {type(e).__name__}: {e}", file=sys.stderr)

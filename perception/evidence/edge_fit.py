@@ -19,6 +19,14 @@ a straight step. The levels are solved in closed form for each (m, c, s) (variab
 strip's noise so that a pixel of clutter inside the strip does not pull the line. The slope's
 standard error comes from the fit's Jacobian and residuals.
 
+Something straight just above the edge (a stripe on the wall running along the part, the top face
+when the camera sees it from above) puts a second step into the strip, and one step fitted across
+both is pulled towards it. So a second step ``g(u)`` px above the line (``g`` linear along the
+edge, its levels per column and channel again) is also fitted, and kept when it explains the strip
+better than its extra levels could by chance (the Bayesian information criterion, with a margin).
+It may move the line; it never narrows the slope's error bar below the single step's: explaining
+clutter above a faint edge as a second step would otherwise make a wrong line look sure.
+
 With a lens model, the strip is first resampled to the ideal pinhole (``cv2.remap``), where the edge
 is straight; ``line`` and the result are in undistorted pixels.
 """
@@ -30,7 +38,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 from scipy.special import ndtr
 
 from screwdrive.perception.geometry import CameraIntrinsics
@@ -52,6 +60,7 @@ class StepEdgeFit:
     columns: int
     support: float
     offset_rms_px: float
+    second_step: bool = False
 
 
 def _strip(image: np.ndarray, line: tuple[float, float], u0: int, u1: int, w: int,
@@ -83,6 +92,42 @@ def _strip(image: np.ndarray, line: tuple[float, float], u0: int, u1: int, w: in
     return u, v, vals.astype(np.float64)
 
 
+def _levels(phis: list[np.ndarray], vals: np.ndarray, w: np.ndarray,
+            ridge: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Per column and channel, the weighted least-squares level and steps of ``vals`` on the
+    step shapes ``phis`` (each (n, k)): the residuals (n, k, ch) and the steps (n, ch, len(phis)).
+    A little ridge keeps a step that the strip cannot tell from the level (a second edge outside
+    it) from blowing up."""
+    wk = w[:, :, 0]  # the same pixels are left out in every channel
+    X = [np.ones_like(phis[0])] + list(phis)
+    wX = [wk * x for x in X]
+    p = len(X)
+    XtX = np.empty((vals.shape[0], p, p))
+    for i in range(p):
+        for j in range(i, p):
+            XtX[:, i, j] = XtX[:, j, i] = (wX[i] * X[j]).sum(1)
+    XtX += ridge * np.eye(p)
+    Xty = np.stack([np.einsum("nk,nkc->nc", x, vals) for x in wX], -1)  # (n, ch, p)
+    coef = np.linalg.solve(XtX[:, None], Xty[..., None])[..., 0]  # (n, ch, p)
+    pred = np.einsum("pnk,ncp->nkc", np.stack(X), coef)
+    return w * (vals - pred), coef[..., 1:]
+
+
+def _two_shapes(p: np.ndarray, u: np.ndarray, v: np.ndarray) -> list[np.ndarray]:
+    """The two step shapes at parameters (m, c, log s, g_left, g_right): the edge ``v = m u + c``
+    and a second one ``g`` px above it, ``g`` going linearly from the strip's left end (``u`` is
+    centred on the strip) to its right."""
+    s = math.exp(p[2])
+    d = v - (p[0] * u[:, None] + p[1])
+    half = max(0.5 * float(u[-1] - u[0]), 1e-9)
+    g = p[3] + (p[4] - p[3]) * (u + half) / (2 * half)
+    return [ndtr(d / s), ndtr((d + g[:, None]) / s)]
+
+
+def _two_residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return _levels(_two_shapes(p, u, v), vals, w)[0].ravel()
+
+
 def _residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
                w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Weighted residuals of the step model at parameters (m, c, log s), levels
@@ -104,9 +149,11 @@ def _residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
 def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[float, float],
                   half_width_px: int = 5, intrinsics: CameraIntrinsics | None = None,
                   blur0_px: float = 1.0, block_px: int = 8, support_px: float = 1.0,
-                  support_k: float = 4.0, clip_dn: float = 250.0) -> StepEdgeFit | None:
+                  support_k: float = 4.0, clip_dn: float = 250.0,
+                  two_steps: bool = True) -> StepEdgeFit | None:
     """Refine ``line`` (undistorted px) over columns ``u_range`` of ``image`` (BGR or grey); None
-    when the strip leaves the image or the fit does not converge to a step."""
+    when the strip leaves the image or the fit does not converge to a step. ``two_steps``: also try
+    a second step above the edge (see the module docstring)."""
     u0, u1 = int(math.ceil(u_range[0])), int(math.floor(u_range[1]))
     if u1 - u0 < 10 or not all(map(math.isfinite, (*line, *u_range))):
         return None
@@ -118,7 +165,7 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
     us = u - uc
     m0, c0 = line
     p0 = np.array([m0, m0 * uc + c0, math.log(blur0_px)])
-    w = (vals < clip_dn).all(2, keepdims=True) * np.ones((1, 1, vals.shape[2]))
+    w = np.asarray((vals < clip_dn).all(2, keepdims=True), dtype=np.float64)  # (n, k, 1)
     r0, _ = _residuals(p0, us, v, vals, w)
     noise = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 0.5)
     lo = [m0 - 0.05, p0[1] - half_width_px + 1, math.log(0.3)]
@@ -131,16 +178,43 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
         return None
     if sol.status <= 0:
         return None
-    r, b = _residuals(sol.x, us, v, vals, w)
-    dof = max(r.size - len(p0), 1)
-    sigma2 = float(np.sum(sol.fun ** 2)) / dof
+    one = _line_evidence(sol.x, sol.fun, np.asarray(sol.jac, float), us, v, vals, w, block_px, support_px, support_k)
+    if one is None:
+        return None
+    ev, x, second = one, sol.x, False
+    two = _second_step(sol.x, us, v, vals, w, noise, half_width_px) if two_steps else None
+    if two is not None:
+        # the fitted second edge is taken out of the strip, so that the column offsets and the
+        # support are of the lower edge alone
+        shapes = _two_shapes(two.x, us, v)
+        _, steps = _levels(shapes, vals, w)
+        near_only = vals - steps[:, None, :, 1] * shapes[1][:, :, None]
+        ev2 = _line_evidence(two.x[:3], two.fun, np.asarray(two.jac, float), us, v, near_only, w, block_px,
+                             support_px, support_k)
+        if ev2 is not None:
+            # a second step may take a bias out of the line, never the doubt: explaining clutter
+            # above a faint edge as a second step would otherwise make a wrong line look sure
+            ev, x, second = (max(ev2[0], one[0]), *ev2[1:]), two.x[:3], True
+    slope_se, noise_dn, step_dn, support, rms = ev
+    m, c_mid = float(x[0]), float(x[1])
+    return StepEdgeFit(m, c_mid - m * uc, float(np.exp(x[2])), math.degrees(slope_se / (1 + m * m)),
+                       noise_dn, step_dn, len(u), support, rms, second)
+
+
+def _line_evidence(x: np.ndarray, fun: np.ndarray, jac: np.ndarray, us: np.ndarray, v: np.ndarray,
+                   vals: np.ndarray, w: np.ndarray, block_px: int, support_px: float,
+                   support_k: float) -> tuple[float, float, float, float, float] | None:
+    """What a fitted single step (m, c, log s) says of its line: the slope's standard error (the
+    larger of the Jacobian's and the block offsets'), the residual noise (DN), the median step
+    (DN), the fraction of columns whose own step lies on the line and their RMS offset (px)."""
+    r, b = _residuals(x, us, v, vals, w)
+    sigma2 = float(np.sum(fun ** 2)) / max(fun.size - 3, 1)
     try:
-        J = np.asarray(sol.jac, float)
-        cov = np.linalg.inv(J.T @ J) * sigma2
+        J = np.asarray(jac, float)
+        cov = np.linalg.inv(J.T @ J)[:3, :3] * sigma2
     except np.linalg.LinAlgError:
         return None
-    m, c_mid = float(sol.x[0]), float(sol.x[1])
-    offsets = _column_offsets(sol.x, us, v, vals, b, w)
+    offsets = _column_offsets(x, us, v, vals, b, w)
     slope_se = max(math.sqrt(max(float(cov[0, 0]), 0.0)), _block_slope_se(us, offsets, block_px))
     bn = np.sqrt((b * b).sum(1))
     noise_dn = 1.4826 * float(np.median(np.abs(r - np.median(r))))
@@ -149,8 +223,42 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
     b_sigma = noise_dn * math.sqrt(2.0 * vals.shape[2] / v.shape[1])
     on = (np.abs(offsets) < support_px) & (bn > support_k * b_sigma)
     rms = float(np.sqrt(np.mean(offsets[on] ** 2))) if on.any() else float("inf")
-    return StepEdgeFit(m, c_mid - m * uc, float(np.exp(sol.x[2])), math.degrees(slope_se / (1 + m * m)),
-                       noise_dn, float(np.median(bn)), len(u), float(on.mean()), rms)
+    return slope_se, noise_dn, float(np.median(bn)), float(on.mean()), rms
+
+
+def _second_step(x1: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, w: np.ndarray,
+                 noise: float, half_width_px: int, gaps_px: tuple[float, ...] = (1.5, 3.0, 5.0, 7.5),
+                 bic_margin: float = 1.5) -> OptimizeResult | None:
+    """The two-step fit (an edge and a second one above it) when it explains the strip better than
+    one step by more than its extra levels can (Bayesian information criterion); else None."""
+    r1 = _residuals_only(x1, u, v, vals, w)
+    best, start = float("inf"), None
+    for gl in gaps_px:
+        for gr in gaps_px:
+            p = np.array([*x1, gl, gr])
+            cost = float(np.sum(_two_residuals(p, u, v, vals, w) ** 2))
+            if cost < best:
+                best, start = cost, p
+    n = int(np.count_nonzero(w)) * vals.shape[2]
+    extra = len(u) * vals.shape[2] + 2  # a step per column and channel, and the second line
+    need = bic_margin * extra * math.log(max(n, 2))
+    rss1 = float(np.sum(r1 ** 2))
+    if start is None or (rss1 - best) / max(best / max(n, 1), 1e-9) < 0.7 * need:
+        return None  # not even the best start comes near: one step it is (most images)
+    lo = [x1[0] - 0.05, x1[1] - half_width_px + 1, math.log(0.3), 0.0, 0.0]
+    gap_max = 2.0 * half_width_px
+    hi = [x1[0] + 0.05, x1[1] + half_width_px - 1, math.log(half_width_px / 1.5), gap_max, gap_max]
+    start = np.clip(start, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
+    try:
+        sol = least_squares(_two_residuals, start, args=(u, v, vals, w), loss="soft_l1",
+                            f_scale=2.0 * noise, bounds=(lo, hi), x_scale=[1e-3, 0.1, 0.1, 0.3, 0.3],
+                            max_nfev=80)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if sol.status <= 0:
+        return None
+    rss2 = float(np.sum(_two_residuals(sol.x, u, v, vals, w) ** 2))
+    return sol if (rss1 - rss2) / max(rss2 / max(n, 1), 1e-9) > need else None
 
 
 def _column_offsets(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, b: np.ndarray,

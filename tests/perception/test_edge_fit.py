@@ -139,3 +139,37 @@ def test_with_a_lens_model_the_strip_is_fitted_through_the_ideal_pinhole():
     assert abs(math.degrees(math.atan(fit.m) - math.atan(m_true))) < 0.02
     raw = fit_step_edge(img, (m_true, c_true), (60, 330), half_width_px=8)
     assert raw is None or abs(math.degrees(math.atan(raw.m) - math.atan(m_true))) > 0.2
+
+
+def _sliver_image(tilt_deg: float, gap_left: float, gap_right: float, noise: float = 1.5, seed: int = 2,
+                  shape=(200, 600), v0: float = 100.3):
+    """The near top edge of ``_edge_image`` with the part's top face showing as a wedge above it:
+    a second, lighter step ``gap_left`` px above at the left end and ``gap_right`` at the right."""
+    H, W = shape
+    m = -math.tan(math.radians(tilt_deg))
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    near = v0 + m * (u - W / 2)
+    far = near - (gap_left + (gap_right - gap_left) * u / (W - 1))
+    wall, top, face = np.array([70.0, 72, 75]), np.array([150.0, 150, 140]), np.array([110.0, 105, 100])
+    img = wall + (top - wall) * ndtr((v - far) / 1.0)[:, :, None] + (face - top) * ndtr((v - near) / 1.0)[:, :, None]
+    img = img + np.random.default_rng(seed).normal(0.0, noise, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), m, v0 - m * W / 2
+
+
+def test_a_top_face_sliver_above_the_edge_is_modelled_not_averaged_in():
+    img, m_true, c_true = _sliver_image(1.1, 6.0, 1.5)
+    start = (m_true + 0.002, c_true - 0.5)
+    one = fit_step_edge(img, start, (40, 560), two_steps=False)
+    two = fit_step_edge(img, start, (40, 560))
+    assert one is not None and two is not None
+    err_one = abs(math.degrees(math.atan(one.m) - math.atan(m_true)))
+    err_two = abs(math.degrees(math.atan(two.m) - math.atan(m_true)))
+    assert err_one > 0.05  # one step across both edges is pulled along the wedge
+    assert two.second_step and err_two < 0.02
+    assert abs((two.m * 300 + two.c) - (m_true * 300 + c_true)) < 0.3  # the near edge, not the far one
+
+
+def test_a_single_edge_keeps_the_single_step():
+    img, m_true, c_true = _edge_image(0.7, (60, 62, 58), (150, 150, 150), noise=2.0, seed=3)
+    fit = fit_step_edge(img, (m_true, c_true), (40, 560))
+    assert fit is not None and not fit.second_step

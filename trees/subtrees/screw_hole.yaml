@@ -3,8 +3,8 @@ description: approach, tighten and retract at the current hole, with retries
 parameters:
   program: 1
   attempts: 3
-  torque_min_nm: 0.0
-  torque_max_nm: 100.0
+  torque_min_nm: null   # the joint's final-torque window: no default, every includer gives its own
+  torque_max_nm: null
   approach_mm: 30.0
   speed: 0.05           # m/s between and into holes (the paper: 50 mm/s)
 tree:

@@ -57,3 +57,28 @@ def test_no_hold_is_asked_once_a_stop_is_requested():
     runner.post_tick.append(lambda t: runner.stop.request("SIGINT") if t.count == 3 else None)
     result = runner.run()
     assert result.outcome == "interrupted" and asked == list(range(result.ticks))  # none after the stop
+
+
+def _pause_before_tick(clock: FakeWallClock, tree, tick: int, seconds: float):
+    def hold() -> bool:
+        if tree.count == tick:
+            clock.t += seconds
+            return True
+        return False
+    return hold
+
+
+def test_a_pause_does_not_count_against_the_time_limit():
+    # an operator's ten-minute pause on a real cell must not end a run limited to 30 s of run time
+    clock = FakeWallClock()
+    tree = py_trees.trees.BehaviourTree(py_trees.behaviours.TickCounter("T", duration=100,
+                                                                        completion_status=Status.SUCCESS))
+    result = Runner(tree, clock, rate_hz=10, max_time_s=30.0, hold=_pause_before_tick(clock, tree, 5, 600.0)).run()
+    assert result.outcome == "success" and result.ticks == 101
+
+
+def test_the_time_limit_still_counts_the_time_run():
+    clock = FakeWallClock()
+    tree = py_trees.trees.BehaviourTree(py_trees.behaviours.Running("R"))
+    result = Runner(tree, clock, rate_hz=10, max_time_s=3.0, hold=_pause_before_tick(clock, tree, 5, 600.0)).run()
+    assert result.outcome == "time_limit" and result.ticks == 31  # 3 s of ticks, the pause aside

@@ -311,6 +311,19 @@ def test_include_with_unknown_parameter_and_missing_required(tmp_path):
     assert any(e.startswith(f"{f}:3:") and "'key' has no default" in e for e in es)
 
 
+def test_the_shipped_screw_subtree_needs_the_includers_torque_window(tmp_path):
+    # a default window would accept any tightening of a tree that forgot to give the joint's own
+    f = write(tmp_path, "v.yaml", """
+        variant: v
+        tree:
+          include: subtrees/screw_hole.yaml
+          with: {attempts: 2}
+        """)
+    es = errors(f)
+    assert any("'torque_min_nm' has no default" in e for e in es)
+    assert any("'torque_max_nm' has no default" in e for e in es)
+
+
 def test_unknown_top_level_key_and_missing_variant(tmp_path):
     f = write(tmp_path, "v.yaml", """
         varient: v
