@@ -21,10 +21,10 @@ label="part", intrinsics=None, view=None, limits=None, expected_label=None) -> S
   (``screwdrive.perception.evidence.edge_fit``: levels per column and channel, clipped pixels left
   out, the slope's standard error from block-averaged column offsets, a second step just above
   modelled when the strip holds one), and the columns whose own step lies on the line are its
-  support. The height from the line at the middle of the part's
-  columns. Without a detector the band is the ROI (no segmentation). Then the gates of
-  ``screwdrive.perception.evidence.gates``: ``ok`` only when all pass, else ``suspect`` with the
-  reasons; ``failed`` when there is no number at all.
+  support; then fitted again over as far as the edge runs beyond the sure width. The height from
+  the line at the middle of the part's columns. Without a detector the band is the ROI (no
+  segmentation). Then the gates of ``screwdrive.perception.evidence.gates``: ``ok`` only when all
+  pass, else ``suspect`` with the reasons; ``failed`` when there is no number at all.
 - ``default`` without a ``view`` (an image from no known camera): per column a smoothed gradient
   searched only inside the mask's vertical extent, the lowest strong edge above the mask bottom,
   sub-pixel, RANSAC; the gates that need no camera model still apply.
@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from screwdrive.perception.detector import Detection
-from screwdrive.perception.evidence.edge_fit import fit_step_edge
+from screwdrive.perception.evidence.edge_fit import StepEdgeFit, edge_extent, fit_step_edge
 from screwdrive.perception.evidence.edges import BandLine, band_edges, band_gradient, lowest_band_line
 from screwdrive.perception.evidence.gates import StationLimits, box_measures, check_estimate
 from screwdrive.perception.evidence.view import ExpectedView
@@ -81,6 +81,7 @@ class StationSettings:
     line_k_noise: float = 3.0  # a straight edge across the band must exceed this many times its noise
     lower_edge_px: float = 2.0  # a straight edge this far below the column peaks' line replaces it
     edge_fit_two_steps: bool = True  # the step fit may model a second straight edge just above the part's
+    edge_fit_grow: bool = True  # refit over as far as the edge runs beyond the sure width
 
 
 @dataclass
@@ -277,6 +278,7 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
     else:
         if view is not None:
             gradient = band_gradient(bgr, view, s.band_sigma_u, s.band_sigma_v)
+            measures["band_p90_dn"] = _band_level(gray, view)
             be = band_edges(gradient, k_noise=s.band_k_noise)
             raw, searched = be.points, max(be.columns_searched, 1)
             contrast, noise = be.contrast, be.noise
@@ -314,9 +316,12 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
         if fit is None:
             est.edge_points, est.inliers = pts, inl
             return fail("no straight step fits the image around the edge points")
+        coverage = fit.support * fit.columns / searched  # of the sure width, whatever is fitted next
+        if s.edge_fit_grow:
+            fit = _grown(bgr, fit, view, intrinsics, s)
         m, c = fit.m, fit.c
         y_mean = m * xc + c
-        measures.update({"coverage": fit.support * fit.columns / searched, "inlier_ratio": fit.support,
+        measures.update({"coverage": coverage, "inlier_ratio": fit.support,
                          "rms_px": fit.offset_rms_px, "tilt_sigma_deg": fit.slope_sigma_deg,
                          "second_step": float(fit.second_step)})
     theta = float(np.degrees(np.arctan(m)))
@@ -344,6 +349,32 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
         return est
     est.status, est.reasons, est.message = report.status, report.reasons, report.message
     return est
+
+
+def _band_level(gray: np.ndarray, view: ExpectedView) -> float:
+    """The 90th percentile of the grey levels in the band over the sure width (raw pixels): how much
+    of the camera's range the scene about the edge uses."""
+    H, W = gray.shape
+    r0, r1 = max(int(view.row_lo.min()), 0), min(int(np.ceil(view.row_hi.max())) + 1, H)
+    u0, u1 = max(int(view.sure_u[0]), 0), min(int(np.ceil(view.sure_u[1])) + 1, W)
+    band = gray[r0:r1, u0:u1]
+    return float(np.percentile(band, 90)) if band.size else float("nan")
+
+
+def _grown(image: np.ndarray, fit: StepEdgeFit, view: ExpectedView, intrinsics: CameraIntrinsics | None,
+           s: StationSettings) -> StepEdgeFit:
+    """The step fit again over as far as the edge runs beyond the sure width (within the band's
+    columns): the part usually shows more of its edge than every tolerated placement shares, and
+    the slope's error falls as the edge's length to the power 1.5."""
+    sure = (view.sure_u[0] + s.edge_fit_margin_px, view.sure_u[1] - s.edge_fit_margin_px)
+    ua, ub = edge_extent(image, fit, sure, (float(view.columns[0]), float(view.columns[-1])), intrinsics,
+                         s.edge_fit_half_px)
+    ua, ub = ua + s.edge_fit_margin_px, ub - s.edge_fit_margin_px
+    if ub - ua <= 1.05 * (sure[1] - sure[0]):
+        return fit  # not worth a second fit
+    wide = fit_step_edge(image, (fit.m, fit.c), (min(ua, sure[0]), max(ub, sure[1])), s.edge_fit_half_px,
+                         intrinsics, two_steps=s.edge_fit_two_steps)
+    return wide if wide is not None else fit
 
 
 def _view_detection(view: ExpectedView, label: str, shape: tuple[int, int]) -> Detection:

@@ -2,7 +2,9 @@
 
 API
 ---
-``fit_step_edge(image, line, u_range, half_width_px=5, intrinsics=None) -> StepEdgeFit | None``
+``fit_step_edge(image, line, u_range, half_width_px=5, intrinsics=None) -> StepEdgeFit | None``;
+``edge_extent(image, fit, u_range, limits, intrinsics=None) -> (u0, u1)``: how far a fitted edge
+runs beyond the columns it was fitted on.
 
 Per-column gradient peaks use three pixels of each column; under low contrast (a part nearly the
 grey of the wall, a dim room) their noise is what limits the tilt. Here the intensity of every
@@ -259,6 +261,44 @@ def _second_step(x1: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
         return None
     rss2 = float(np.sum(_two_residuals(sol.x, u, v, vals, w) ** 2))
     return sol if (rss1 - rss2) / max(rss2 / max(n, 1), 1e-9) > need else None
+
+
+def edge_extent(image: np.ndarray, fit: StepEdgeFit, u_range: tuple[float, float], limits: tuple[float, float],
+                intrinsics: CameraIntrinsics | None = None, half_width_px: int = 5, support_px: float = 1.0,
+                support_k: float = 4.0, gap_px: int = 3, min_cos: float = 0.8) -> tuple[float, float]:
+    """How far the fitted edge runs beyond ``u_range`` within ``limits`` (columns): walking out
+    from each end, the columns whose own step lies on the line, is clear of the noise and has the
+    colour of the fitted edge's step, until ``gap_px`` columns in a row do not."""
+    lo_u, hi_u = int(math.ceil(limits[0])), int(math.floor(limits[1]))
+    strip = _strip(image, (fit.m, fit.c), lo_u, hi_u, half_width_px, intrinsics)
+    if strip is None:
+        return u_range
+    u, v, vals = strip
+    w = np.asarray((vals < 250.0).all(2, keepdims=True), dtype=np.float64)
+    p = np.array([fit.m, fit.c, math.log(max(fit.blur_px, 0.3))])
+    _, b = _residuals(p, u, v, vals, w)
+    offsets = _column_offsets(p, u, v, vals, b, w)
+    inside = (u >= u_range[0]) & (u <= u_range[1])
+    ref = np.median(b[inside], axis=0)
+    bn = np.sqrt((b * b).sum(1))
+    cos = (b @ ref) / np.maximum(bn * float(np.linalg.norm(ref)), 1e-9)
+    b_sigma = fit.noise_dn * math.sqrt(2.0 * vals.shape[2] / v.shape[1])
+    on = (np.abs(offsets) < support_px) & (bn > support_k * b_sigma) & (cos > min_cos)
+
+    def walk(start: int, step: int) -> int:
+        k, last, miss = start, start, 0
+        while 0 <= k + step < len(u) and miss < gap_px:
+            k += step
+            if on[k]:
+                last, miss = k, 0
+            else:
+                miss += 1
+        return last
+
+    idx = np.nonzero(inside)[0]
+    if len(idx) == 0:
+        return u_range
+    return float(u[walk(int(idx[0]), -1)]), float(u[walk(int(idx[-1]), 1)])
 
 
 def _column_offsets(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, b: np.ndarray,

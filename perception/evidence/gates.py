@@ -40,6 +40,7 @@ class StationLimits:
     max_tilt_sigma_deg: float = 0.025  # the slope's standard error from the residuals
     min_snr: float = 4.0  # median inlier gradient / the band's noise gradient
     min_contrast_dn: float = 3.0  # median inlier gradient, DN per px (8-bit)
+    min_band_level_dn: float = 24.0  # the band's brightest tenth (8-bit): below it the image is underexposed
     max_tilt_deg: float = 4.0  # |theta_cal|: placement tolerance (3 deg) + 1 deg
     height_mm: tuple[float, float] | None = None  # None: not checked (no camera model)
     min_box_overlap: float = 0.7  # detection box inside the camera model's part box, by area
@@ -95,7 +96,7 @@ def check_estimate(m: dict[str, float], limits: StationLimits, label: str = "",
                    expected_label: str | None = None) -> GateReport:
     """One camera's gates over its measures (absent measures are not checked):
     ``coverage``, ``rms_px``, ``inlier_ratio``, ``snr``, ``contrast_dn``, ``theta_cal_deg``,
-    ``height_mm``, ``box_inside``, ``core_cover``, ``line_in_band``."""
+    ``height_mm``, ``box_inside``, ``core_cover``, ``line_in_band``, ``band_p90_dn``."""
     reasons = []
 
     def has(k):
@@ -122,6 +123,9 @@ def check_estimate(m: dict[str, float], limits: StationLimits, label: str = "",
     if has("contrast_dn") and m["contrast_dn"] < limits.min_contrast_dn:
         reasons.append(f"edge contrast {m['contrast_dn']:.1f} DN/px (< {limits.min_contrast_dn}): "
                        "under-, over-exposed or no edge")
+    if has("band_p90_dn") and m["band_p90_dn"] < limits.min_band_level_dn:
+        reasons.append(f"underexposed: the edge's band is {m['band_p90_dn']:.0f} DN at its brightest tenth "
+                       f"(< {limits.min_band_level_dn:g} DN)")
     if has("line_in_band") and m["line_in_band"] < 1.0:
         reasons.append("the fitted line leaves the band the camera model allows")
     if has("theta_cal_deg") and abs(m["theta_cal_deg"]) > limits.max_tilt_deg:

@@ -173,3 +173,21 @@ def test_a_single_edge_keeps_the_single_step():
     img, m_true, c_true = _edge_image(0.7, (60, 62, 58), (150, 150, 150), noise=2.0, seed=3)
     fit = fit_step_edge(img, (m_true, c_true), (40, 560))
     assert fit is not None and not fit.second_step
+
+
+@pytest.mark.parametrize("beyond", ["nothing", "another edge"])
+def test_the_edge_is_followed_as_far_as_it_runs_and_no_further(beyond):
+    from screwdrive.perception.evidence.edge_fit import edge_extent
+
+    img, m_true, c_true = _edge_image(0.6, (80, 80, 80), (120, 120, 120), noise=3.0, seed=5)
+    if beyond == "nothing":  # the part ends at u = 470: the wall goes on
+        img[:, 470:] = img[20, 470:][None, :, :]
+    else:  # something else, of the other polarity, goes on along the same line
+        other, _, _ = _edge_image(0.6, (120, 120, 120), (80, 80, 80), noise=3.0, seed=6)
+        img[:, 470:] = other[:, 470:]
+    fit = fit_step_edge(img, (m_true, c_true), (200, 400))
+    assert fit is not None
+    u0, u1 = edge_extent(img, fit, (200, 400), (10, 590))
+    assert u0 < 20 and 460 < u1 < 475
+    wide = fit_step_edge(img, (fit.m, fit.c), (u0 + 4, u1 - 4))
+    assert wide is not None and wide.slope_sigma_deg < 0.7 * fit.slope_sigma_deg

@@ -94,6 +94,14 @@ def test_badly_exposed_images_are_not_ok(gain):
     _not_ok(_estimate(_render("assembly_object_1", exposure=gain).image))
 
 
+@pytest.mark.parametrize("gain", [0.06, 0.1])
+def test_an_underexposed_image_is_called_underexposed(gain):
+    # a tenth of the light still leaves a straight edge to fit, but not one to trust
+    est = _estimate(_render("assembly_object_1", exposure=gain).image)
+    _not_ok(est)
+    assert any(m.startswith("underexposed") for m in est.reasons)
+
+
 class _Fixed:
     """A detector that always answers the same detection (a model that is sure and wrong)."""
 
