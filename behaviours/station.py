@@ -22,9 +22,9 @@ from screwdrive.behaviours.framework.registry import NodeParams, attach_ports, r
 from screwdrive.behaviours.results import StationPose
 from screwdrive.devices.interfaces import DeviceError, Job
 from screwdrive.perception.detector import DetectorError, YoloSegDetector
-from screwdrive.perception.evidence.gates import StationLimits, check_cameras, height_window
-from screwdrive.perception.evidence.view import PlacementTolerance, view_for_camera
-from screwdrive.perception.station import StationEstimate, StationSettings, estimate_station_pose
+from screwdrive.perception.evidence.gates import StationLimits, check_cameras
+from screwdrive.perception.evidence.view import PlacementTolerance
+from screwdrive.perception.station import StationEstimate, estimate_for_camera
 
 
 @register("capture_station", writes=(keys.STATION_FRAMES,), category="station")
@@ -211,13 +211,7 @@ class EstimateStationPose(DeviceJob["EstimateStationPose.Params"]):
         estimates = {}
         T_WS_P = cal.T_WS_P_nominal(part)
         for cam, frame in frames.items():
-            spec = cal.stations[cam]
-            settings = StationSettings(delta_cal_deg=spec.delta_cal_deg, k1=spec.k1, k2=spec.k2, y_ref=spec.y_ref_px)
-            view = view_for_camera(cal, cam, part)
-            limits = StationLimits(height_mm=height_window(T_WS_P, part, lever_mm=view.depth_half_mm))
-            est = estimate_station_pose(frame.image, self._detector, settings, method, label=part.label,
-                                        intrinsics=spec.intrinsics.intrinsics, view=view, limits=limits,
-                                        expected_label=part.label)
+            est = estimate_for_camera(frame.image, cal, cam, part, self._detector, method)
             estimates[cam] = est
             # a suspect estimate has a number, but one the gates do not vouch for: never used
             if est.status != "ok":

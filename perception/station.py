@@ -50,8 +50,8 @@ import numpy as np
 from screwdrive.perception.detector import Detection
 from screwdrive.perception.evidence.edge_fit import StepEdgeFit, edge_extent, fit_step_edge
 from screwdrive.perception.evidence.edges import BandLine, band_edges, band_gradient, lowest_band_line
-from screwdrive.perception.evidence.gates import StationLimits, box_measures, check_estimate
-from screwdrive.perception.evidence.view import ExpectedView
+from screwdrive.perception.evidence.gates import StationLimits, box_measures, check_estimate, height_window
+from screwdrive.perception.evidence.view import ExpectedView, view_for_camera
 from screwdrive.perception.geometry import CameraIntrinsics, undistort_pixels
 from screwdrive.perception.holes import to_gray
 from screwdrive.perception.segment import segment_part
@@ -348,6 +348,24 @@ def estimate_station_pose(image: np.ndarray, detector=None, settings: StationSet
         est.advisory = report.reasons
         return est
     est.status, est.reasons, est.message = report.status, report.reasons, report.message
+    return est
+
+
+def estimate_for_camera(image: np.ndarray, calibration, camera: str, part, detector=None, method: str = "default",
+                        delta_cal_deg: float | None = None) -> StationEstimate:
+    """``estimate_station_pose`` of an image from one of a cell's station cameras, held to that
+    camera's model: its Alg. 1 constants and lens, the band where it can see the nominally seated
+    ``part``, the heights a seated part can have and the variant's label. ``calibration`` is a cell
+    file's ``Calibration``; ``delta_cal_deg`` overrides the camera's eq. 10 offset (0 when
+    calibrating it)."""
+    spec = calibration.stations[camera]
+    view = view_for_camera(calibration, camera, part)
+    limits = StationLimits(height_mm=height_window(calibration.T_WS_P_nominal(part), part, lever_mm=view.depth_half_mm))
+    delta = spec.delta_cal_deg if delta_cal_deg is None else delta_cal_deg
+    est = estimate_station_pose(image, detector, StationSettings(delta, spec.k1, spec.k2, spec.y_ref_px), method,
+                                label=part.label, intrinsics=spec.intrinsics.intrinsics, view=view, limits=limits,
+                                expected_label=part.label)
+    est.camera = camera
     return est
 
 

@@ -20,10 +20,8 @@ import numpy as np
 from screwdrive.dataset.train import HELD_OUT_LOOKS, twin_station_frames
 from screwdrive.devices.cell import default_cell_path, read_cell_file
 from screwdrive.perception.detector import YoloSegDetector
-from screwdrive.perception.evidence.gates import StationLimits, height_window
-from screwdrive.perception.evidence.view import view_for_camera
 from screwdrive.perception.part import load_part
-from screwdrive.perception.station import StationSettings, estimate_station_pose
+from screwdrive.perception.station import estimate_for_camera
 from screwdrive.trees import trees_root
 
 CAMERA = "c1"
@@ -40,14 +38,8 @@ def _frame(world: int, part: str, look: str):
 
 
 def _estimate(image, detector, part_name: str):
-    cal = read_cell_file(default_cell_path()).calibration
-    part = load_part(trees_root() / "parts" / f"{part_name}.yaml")
-    spec = cal.stations[CAMERA]
-    view = view_for_camera(cal, CAMERA, part)
-    limits = StationLimits(height_mm=height_window(cal.T_WS_P_nominal(part), part, lever_mm=view.depth_half_mm))
-    return estimate_station_pose(image, detector, StationSettings(spec.delta_cal_deg, spec.k1, spec.k2, spec.y_ref_px),
-                                 "default", label=part.label, intrinsics=spec.intrinsics.intrinsics, view=view,
-                                 limits=limits, expected_label=part.label)
+    return estimate_for_camera(image, read_cell_file(default_cell_path()).calibration, CAMERA,
+                               load_part(trees_root() / "parts" / f"{part_name}.yaml"), detector)
 
 
 def _panel(image, est, title: str, truth_tilt: float) -> np.ndarray:

@@ -337,10 +337,8 @@ def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1"
     ``progress(done, total)`` is called after each world's images."""
     from screwdrive.dataset.train import twin_station_frames
     from screwdrive.devices.cell import default_cell_path, read_cell_file
-    from screwdrive.perception.evidence.gates import StationLimits, height_window
-    from screwdrive.perception.evidence.view import view_for_camera
     from screwdrive.perception.part import load_part
-    from screwdrive.perception.station import StationSettings, estimate_station_pose
+    from screwdrive.perception.station import estimate_for_camera
     from screwdrive.trees import trees_root
 
     cal = read_cell_file(default_cell_path()).calibration
@@ -350,28 +348,18 @@ def station_look_rows(looks, worlds: range, detector, parts=("assembly_object_1"
         part = load_part(trees_root() / "parts" / f"{pn}.yaml")
         for look in looks:
             for seed in worlds:
-                if progress is not None and done:
-                    progress(done, total)
-                done += 1
                 for cam, image, truth in twin_station_frames(seed, pn, True, look):
-                    spec = cal.stations[cam]
-                    st = StationSettings(spec.delta_cal_deg, spec.k1, spec.k2, spec.y_ref_px)
-                    view = view_for_camera(cal, cam, part)
-                    limits = StationLimits(height_mm=height_window(cal.T_WS_P_nominal(part), part,
-                                                                   lever_mm=view.depth_half_mm))
                     for m in STATION_METHODS:
                         t0 = time.perf_counter()
-                        est = estimate_station_pose(
-                            image, None if m == "default_classical" else detector, st,
-                            "paper" if m == "paper" else "default", label=part.label,
-                            intrinsics=spec.intrinsics.intrinsics, view=view, limits=limits,
-                            expected_label=part.label)
+                        est = estimate_for_camera(image, cal, cam, part, None if m == "default_classical" else detector,
+                                                  "paper" if m == "paper" else "default")
                         err = float(est.tilt_deg - truth.tilt_deg) if np.isfinite(est.tilt_deg) else float("nan")
                         rows.append({"look": look, "part": pn, "seed": seed, "camera": cam, "method": m,
                                      "status": est.status, "error_deg": err, "message": est.message,
                                      "ms": (time.perf_counter() - t0) * 1000.0})
-    if progress is not None:
-        progress(done, total)
+                done += 1
+                if progress is not None:
+                    progress(done, total)
     return rows
 
 

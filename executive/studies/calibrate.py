@@ -93,9 +93,7 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
     jig turns the part by up to ``max_yaw_deg`` too (the placement's yaw range), recorded in
     ``yaw_deg`` so the yaw coupling is fitted with the offset."""
     from screwdrive.devices.sim.calibration_procedure import angle_observations
-    from screwdrive.perception.evidence.gates import StationLimits, height_window
-    from screwdrive.perception.evidence.view import view_for_camera
-    from screwdrive.perception.station import StationSettings, estimate_station_pose
+    from screwdrive.perception.station import estimate_for_camera
 
     _, cf, c, world = _twin(cell)
     obs = angle_observations(world, {k: s.measures for k, s in cf.calibration.stations.items()}, n, seed=seed,
@@ -105,15 +103,9 @@ def simulate_angle(cell: str | None, out: Path, n: int = 10, seed: int = 0, meth
         w = csv.writer(fh)
         w.writerow([*ANGLE_HEADER, "yaw_deg"])
         for o in obs:
-            s = cf.calibration.stations[o.camera]
             # held to where this camera can see the part, like the cycle's estimates: an
             # observation the gates do not vouch for is not a calibration sample
-            view = view_for_camera(cf.calibration, o.camera, c.part)
-            limits = StationLimits(height_mm=height_window(cf.calibration.T_WS_P_nominal(c.part), c.part,
-                                                           lever_mm=view.depth_half_mm))
-            est = estimate_station_pose(o.image, None, StationSettings(0.0, s.k1, s.k2, s.y_ref_px), method,
-                                        label=c.part.label, intrinsics=s.intrinsics.intrinsics, view=view,
-                                        limits=limits, expected_label=c.part.label)
+            est = estimate_for_camera(o.image, cf.calibration, o.camera, c.part, None, method, delta_cal_deg=0.0)
             if est.status == "ok":
                 w.writerow([o.camera, f"{o.alpha_ws_deg:.1f}", f"{est.tilt_deg:.5f}", f"{o.yaw_deg:.1f}"])
                 rows += 1

@@ -167,7 +167,7 @@ def fit_step_edge(image: np.ndarray, line: tuple[float, float], u_range: tuple[f
     us = u - uc
     m0, c0 = line
     p0 = np.array([m0, m0 * uc + c0, math.log(blur0_px)])
-    w = np.asarray((vals < clip_dn).all(2, keepdims=True), dtype=np.float64)  # (n, k, 1)
+    w = _unclipped(vals, clip_dn)
     r0, _ = _residuals(p0, us, v, vals, w)
     noise = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 0.5)
     lo = [m0 - 0.05, p0[1] - half_width_px + 1, math.log(0.3)]
@@ -220,10 +220,7 @@ def _line_evidence(x: np.ndarray, fun: np.ndarray, jac: np.ndarray, us: np.ndarr
     slope_se = max(math.sqrt(max(float(cov[0, 0]), 0.0)), _block_slope_se(us, offsets, block_px))
     bn = np.sqrt((b * b).sum(1))
     noise_dn = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-    # a column supports the line when its own step is there: clearly above the noise of a step
-    # estimated from the strip's rows, and within a pixel of the line
-    b_sigma = noise_dn * math.sqrt(2.0 * vals.shape[2] / v.shape[1])
-    on = (np.abs(offsets) < support_px) & (bn > support_k * b_sigma)
+    on = _supports(offsets, bn, noise_dn, vals.shape, support_px, support_k)
     rms = float(np.sqrt(np.mean(offsets[on] ** 2))) if on.any() else float("inf")
     return slope_se, noise_dn, float(np.median(bn)), float(on.mean()), rms
 
@@ -265,7 +262,8 @@ def _second_step(x1: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray,
 
 def edge_extent(image: np.ndarray, fit: StepEdgeFit, u_range: tuple[float, float], limits: tuple[float, float],
                 intrinsics: CameraIntrinsics | None = None, half_width_px: int = 5, support_px: float = 1.0,
-                support_k: float = 4.0, gap_px: int = 3, min_cos: float = 0.8) -> tuple[float, float]:
+                support_k: float = 4.0, gap_px: int = 3, min_cos: float = 0.8,
+                clip_dn: float = 250.0) -> tuple[float, float]:
     """How far the fitted edge runs beyond ``u_range`` within ``limits`` (columns): walking out
     from each end, the columns whose own step lies on the line, is clear of the noise and has the
     colour of the fitted edge's step, until ``gap_px`` columns in a row do not."""
@@ -274,7 +272,7 @@ def edge_extent(image: np.ndarray, fit: StepEdgeFit, u_range: tuple[float, float
     if strip is None:
         return u_range
     u, v, vals = strip
-    w = np.asarray((vals < 250.0).all(2, keepdims=True), dtype=np.float64)
+    w = _unclipped(vals, clip_dn)
     p = np.array([fit.m, fit.c, math.log(max(fit.blur_px, 0.3))])
     _, b = _residuals(p, u, v, vals, w)
     offsets = _column_offsets(p, u, v, vals, b, w)
@@ -282,8 +280,7 @@ def edge_extent(image: np.ndarray, fit: StepEdgeFit, u_range: tuple[float, float
     ref = np.median(b[inside], axis=0)
     bn = np.sqrt((b * b).sum(1))
     cos = (b @ ref) / np.maximum(bn * float(np.linalg.norm(ref)), 1e-9)
-    b_sigma = fit.noise_dn * math.sqrt(2.0 * vals.shape[2] / v.shape[1])
-    on = (np.abs(offsets) < support_px) & (bn > support_k * b_sigma) & (cos > min_cos)
+    on = _supports(offsets, bn, fit.noise_dn, vals.shape, support_px, support_k) & (cos > min_cos)
 
     def walk(start: int, step: int) -> int:
         k, last, miss = start, start, 0
@@ -299,6 +296,20 @@ def edge_extent(image: np.ndarray, fit: StepEdgeFit, u_range: tuple[float, float
     if len(idx) == 0:
         return u_range
     return float(u[walk(int(idx[0]), -1)]), float(u[walk(int(idx[-1]), 1)])
+
+
+def _unclipped(vals: np.ndarray, clip_dn: float) -> np.ndarray:
+    """Weights (n, k, 1): 1 where no channel of the pixel is clipped. A clipped pixel's level is
+    not the scene's, so it is left out in every channel."""
+    return np.asarray((vals < clip_dn).all(2, keepdims=True), dtype=np.float64)
+
+
+def _supports(offsets: np.ndarray, step_norm: np.ndarray, noise_dn: float, shape: tuple[int, ...],
+              support_px: float, support_k: float) -> np.ndarray:
+    """Which columns support the line: their own step clearly above the noise of a step estimated
+    from the strip's rows (``shape`` (n, k, ch)), and within ``support_px`` of the line."""
+    b_sigma = noise_dn * math.sqrt(2.0 * shape[2] / shape[1])
+    return (np.abs(offsets) < support_px) & (step_norm > support_k * b_sigma)
 
 
 def _column_offsets(p: np.ndarray, u: np.ndarray, v: np.ndarray, vals: np.ndarray, b: np.ndarray,

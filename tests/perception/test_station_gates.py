@@ -14,11 +14,10 @@ import pytest
 from screwdrive.devices.cell import default_cell_path, read_cell_file
 from screwdrive.devices.sim.looks import get_look
 from screwdrive.devices.sim.render import StationRenderOptions, render_station_view
-from screwdrive.perception.evidence.gates import StationLimits, check_cameras, height_window
-from screwdrive.perception.evidence.view import view_for_camera
+from screwdrive.perception.evidence.gates import StationLimits, check_cameras
 from screwdrive.perception.geometry import compose, invert, pose_from_euler
 from screwdrive.perception.part import load_part
-from screwdrive.perception.station import StationSettings, estimate_station_pose
+from screwdrive.perception.station import estimate_for_camera
 from screwdrive.trees import trees_root
 
 CAM = "c1"
@@ -48,14 +47,7 @@ def _render(part_name: str, *, seed: int = 3, exposure: float = 1.0, look: str =
 
 
 def _estimate(image, part_name: str = "assembly_object_1", detector=None, method: str = "default"):
-    cal = _cal()
-    part = _part(part_name)
-    spec = cal.stations[CAM]
-    view = view_for_camera(cal, CAM, part)
-    limits = StationLimits(height_mm=height_window(cal.T_WS_P_nominal(part), part, lever_mm=view.depth_half_mm))
-    return estimate_station_pose(image, detector, StationSettings(0.0, spec.k1, spec.k2, spec.y_ref_px), method,
-                                 label=part.label, intrinsics=spec.intrinsics.intrinsics, view=view, limits=limits,
-                                 expected_label=part.label)
+    return estimate_for_camera(image, _cal(), CAM, _part(part_name), detector, method, delta_cal_deg=0.0)
 
 
 def _not_ok(est):

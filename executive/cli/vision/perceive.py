@@ -214,9 +214,7 @@ def _station_on_cell(img, detector, method: str, part, cell_path: str | None, ca
     over failed, then the detection whose width is nearest that camera's view of the part, then
     the edge covering most of it)."""
     from screwdrive.devices.cell import default_cell_path, read_cell_file
-    from screwdrive.perception.evidence.gates import StationLimits, height_window
-    from screwdrive.perception.evidence.view import view_for_camera
-    from screwdrive.perception.station import StationSettings, estimate_station_pose
+    from screwdrive.perception.station import estimate_for_camera
     from screwdrive.spec.schema import SpecError
 
     try:
@@ -233,14 +231,10 @@ def _station_on_cell(img, detector, method: str, part, cell_path: str | None, ca
         intr = spec.intrinsics.intrinsics
         if (intr.width, intr.height) != (img.shape[1], img.shape[0]):
             continue  # not this camera's image size: its model says nothing about this image
-        view = view_for_camera(cal, cam, part)
-        limits = StationLimits(height_mm=height_window(cal.T_WS_P_nominal(part), part, lever_mm=view.depth_half_mm))
-        est = estimate_station_pose(img, detector, StationSettings(spec.delta_cal_deg, spec.k1, spec.k2, spec.y_ref_px),
-                                    method, label=part.label, intrinsics=intr, view=view, limits=limits,
-                                    expected_label=part.label)
-        est.camera = cam
+        est = estimate_for_camera(img, cal, cam, part, detector, method)
         # the cameras see faces of different widths: the detection's width tells them apart
-        width = abs((est.box[2] - est.box[0]) - view.edge_width_px) if detector is not None else 0.0
+        width = (abs((est.box[2] - est.box[0]) - est.view.edge_width_px)
+                 if detector is not None and est.view is not None else 0.0)
         key = (_RANK.get(est.status, 3), width, -float(est.measures.get("coverage", 0.0)))
         if best is None or key < best[0]:
             best = (key, est)
